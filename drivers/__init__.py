@@ -1,0 +1,1 @@
+"""Device drivers: one interface per device kind, real implementations on the wire protocols."""

@@ -1,0 +1,34 @@
+"""Health record that every driver keeps and reports."""
+
+from __future__ import annotations
+
+import time
+from dataclasses import asdict, dataclass, field
+
+
+@dataclass
+class Health:
+    """Counters and state of one device connection; `as_dict()` is what status reports publish."""
+
+    device: str
+    connected: bool = False
+    reconnects: int = 0
+    timeouts: int = 0
+    framing_errors: int = 0
+    checksum_errors: int = 0
+    device_errors: int = 0
+    last_error: str | None = None
+    last_ok_monotonic_s: float | None = None
+    extra: dict[str, object] = field(default_factory=dict)
+
+    def ok(self) -> None:
+        """Record a successful exchange now."""
+        self.last_ok_monotonic_s = time.monotonic()
+
+    def error(self, counter: str, message: str) -> None:
+        """Count one failure of kind `counter` (an attribute name above) and keep its message."""
+        setattr(self, counter, getattr(self, counter) + 1)
+        self.last_error = message
+
+    def as_dict(self) -> dict[str, object]:
+        return asdict(self)

@@ -1,0 +1,1 @@
+"""The simulated world (ground truth) and simulated devices serving the real wire protocols."""

@@ -1,0 +1,3 @@
+"""Station controller: domain, calibration, sequencer and daemon."""
+
+__version__ = "0.1.0"
