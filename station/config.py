@@ -1,0 +1,154 @@
+"""Station configuration: TOML files read with tomllib, validated with pydantic.
+
+Every error names the file, the dotted path of the field and what was expected, e.g.
+`config/station.toml: robots[2].model_file: expected a string, got 3`. Units live in field names
+(`_mm`, `_deg`, `_s`). Relative paths in a file are relative to that file's folder.
+"""
+
+from __future__ import annotations
+
+import json
+import tomllib
+from pathlib import Path
+from typing import Any, Literal, TypeVar
+
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
+
+M = TypeVar("M", bound=BaseModel)
+
+_EXPECTED = {
+    "float_type": "a number",
+    "float_parsing": "a number",
+    "int_type": "an integer",
+    "int_parsing": "an integer",
+    "int_from_float": "an integer",
+    "string_type": "a string",
+    "bool_type": "true or false",
+    "bool_parsing": "true or false",
+    "list_type": "a list",
+    "dict_type": "a table",
+    "model_type": "a table",
+    "finite_number": "a finite number",
+}
+
+
+class ConfigError(ValueError):
+    """A config file that cannot be used; `errors` holds one line per problem."""
+
+    def __init__(self, errors: list[str]) -> None:
+        super().__init__("\n".join(errors))
+        self.errors = errors
+
+
+class StrictModel(BaseModel):
+    """Base of every config model: unknown fields are errors, values are not coerced silently."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+def dotted_path(loc: tuple[int | str, ...]) -> str:
+    """('robots', 2, 'dh', 3, 'alpha_deg') -> 'robots[2].dh[3].alpha_deg'."""
+    out = ""
+    for part in loc:
+        if isinstance(part, int):
+            out += f"[{part}]"
+        else:
+            out += f".{part}" if out else str(part)
+    return out or "(top level)"
+
+
+def _describe(error: dict[str, Any]) -> str:
+    kind = error["type"]
+    got = error.get("input")
+    if kind == "missing":
+        return "missing required field"
+    if kind == "extra_forbidden":
+        return "unknown field"
+    if kind in _EXPECTED:
+        return f"expected {_EXPECTED[kind]}, got {json.dumps(got, default=str)}"
+    if kind == "literal_error":
+        return f"expected one of {error['ctx']['expected']}, got {json.dumps(got, default=str)}"
+    return f"{error['msg']}, got {json.dumps(got, default=str)}"
+
+
+def format_validation_error(source: str, exc: ValidationError) -> list[str]:
+    """One line `SOURCE: path: problem` per pydantic error."""
+    return [f"{source}: {dotted_path(e['loc'])}: {_describe(e)}" for e in exc.errors()]
+
+
+def read_toml(path: Path) -> dict[str, Any]:
+    """Parse a TOML file; a missing file or a syntax error becomes a ConfigError naming the file."""
+    try:
+        with open(path, "rb") as fh:
+            return tomllib.load(fh)
+    except FileNotFoundError:
+        raise ConfigError([f"{path}: file not found"]) from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError([f"{path}: TOML syntax error: {exc}"]) from None
+
+
+def validate(source: str, data: dict[str, Any], model: type[M]) -> M:
+    """Validate parsed data against `model`, errors prefixed by `source`."""
+    try:
+        return model.model_validate(data)
+    except ValidationError as exc:
+        raise ConfigError(format_validation_error(source, exc)) from None
+
+
+def load_toml_model(path: str | Path, model: type[M]) -> M:
+    """Read a TOML file and validate it against `model`."""
+    path = Path(path)
+    return validate(str(path), read_toml(path), model)
+
+
+class StationSection(StrictModel):
+    """Identity of the station and where it keeps its state."""
+
+    id: str = Field(pattern=r"^[A-Za-z0-9_-]{1,32}$", description="Zenoh key chunk station/<id>")
+    description: str = ""
+    state_dir: str = Field(description="folder of the SQLite stores, relative to the config file")
+
+
+class RobotEntry(StrictModel):
+    """One robot of the cell: its kinematic model and its sensor, as files next to this config."""
+
+    name: str = Field(pattern=r"^[A-Za-z0-9_-]{1,32}$")
+    model_file: str
+    sensor_file: str
+    calibration_method: Literal["posture", "kinematic", "kinematic_compensated"] = "posture"
+
+
+class StationConfig(StrictModel):
+    """Top level of `config/station.toml`."""
+
+    schema_version: Literal[1] = 1
+    station: StationSection
+    robots: list[RobotEntry] = Field(min_length=1)
+    features_file: str
+
+    @field_validator("robots")
+    @classmethod
+    def _unique_robot_names(cls, robots: list[RobotEntry]) -> list[RobotEntry]:
+        names = [r.name for r in robots]
+        dupes = sorted({n for n in names if names.count(n) > 1})
+        if dupes:
+            raise ValueError(f"robot names must be unique, repeated: {', '.join(dupes)}")
+        return robots
+
+
+def load_station_config(path: str | Path) -> StationConfig:
+    """Load and validate a station config and check that the files it names exist."""
+    path = Path(path)
+    config = load_toml_model(path, StationConfig)
+    base = path.parent
+    missing = []
+    for i, robot in enumerate(config.robots):
+        for field in ("model_file", "sensor_file"):
+            ref = getattr(robot, field)
+            if not (base / ref).is_file():
+                missing.append(f"{path}: robots[{i}].{field}: file not found: {base / ref}")
+    if not (base / config.features_file).is_file():
+        missing.append(f"{path}: features_file: file not found: {base / config.features_file}")
+    if missing:
+        raise ConfigError(missing)
+    return config

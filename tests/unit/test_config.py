@@ -1,0 +1,102 @@
+"""Config validation: every error names the file, the dotted path and what was expected."""
+
+from pathlib import Path
+
+import pytest
+
+from station.cli.stationctl import main
+from station.config import (
+    ConfigError,
+    StationConfig,
+    StrictModel,
+    dotted_path,
+    load_station_config,
+    load_toml_model,
+)
+
+GOOD = """
+[station]
+id = "s1"
+state_dir = "var"
+
+[[robots]]
+name = "r1"
+model_file = "robot.toml"
+sensor_file = "sensor.toml"
+
+[[robots]]
+name = "r2"
+model_file = "robot.toml"
+sensor_file = "sensor.toml"
+calibration_method = "kinematic"
+"""
+
+
+def write(tmp_path: Path, text: str) -> Path:
+    (tmp_path / "robot.toml").write_text("")
+    (tmp_path / "sensor.toml").write_text("")
+    (tmp_path / "features.toml").write_text("")
+    path = tmp_path / "station.toml"
+    path.write_text('features_file = "features.toml"\n' + text)
+    return path
+
+
+def test_dotted_path_formats_indexes():
+    assert dotted_path(("robots", 2, "dh", 3, "alpha_deg")) == "robots[2].dh[3].alpha_deg"
+
+
+def test_good_config_prints_ok(tmp_path, capsys):
+    assert main(["check-config", str(write(tmp_path, GOOD))]) == 0
+    assert capsys.readouterr().out.strip() == "OK"
+
+
+@pytest.mark.parametrize(
+    "old, new, expected",
+    [
+        (
+            'calibration_method = "kinematic"',
+            'calibration_method = "magic"',
+            "robots[1].calibration_method: expected one of 'posture', 'kinematic' or "
+            "'kinematic_compensated', got \"magic\"",
+        ),
+        ('name = "r2"', "name = 3", "robots[1].name: expected a string, got 3"),
+        ('state_dir = "var"', "", "station.state_dir: missing required field"),
+        ('id = "s1"', 'id = "s1"\ncolour = "red"', "station.colour: unknown field"),
+        ('id = "s1"', 'id = "s 1/x"', "station.id: String should match pattern"),
+        ('name = "r2"', 'name = "r1"', "robots: Value error, robot names must be unique"),
+    ],
+)
+def test_errors_name_file_and_path(tmp_path, capsys, old, new, expected):
+    path = write(tmp_path, GOOD.replace(old, new))
+    assert main(["check-config", str(path)]) == 1
+    out = capsys.readouterr().out
+    assert f"{path}: {expected}" in out, out
+
+
+def test_missing_referenced_file_is_named(tmp_path):
+    path = write(tmp_path, GOOD.replace('model_file = "robot.toml"', 'model_file = "nope.toml"', 1))
+    with pytest.raises(ConfigError, match=r"robots\[0\]\.model_file: file not found"):
+        load_station_config(path)
+
+
+def test_syntax_error_and_missing_file(tmp_path, capsys):
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[station\n")
+    assert main(["check-config", str(bad)]) == 1
+    assert "TOML syntax error" in capsys.readouterr().out
+    with pytest.raises(ConfigError, match="file not found"):
+        load_toml_model(tmp_path / "none.toml", StationConfig)
+
+
+def test_number_expected_message(tmp_path):
+    class Row(StrictModel):
+        alpha_deg: float
+
+    class Robot(StrictModel):
+        dh: list[Row]
+
+    p = tmp_path / "r.toml"
+    p.write_text('[[dh]]\nalpha_deg = 1\n[[dh]]\nalpha_deg = "x"\n')
+    with pytest.raises(ConfigError) as exc:
+        load_toml_model(p, Robot)
+    assert exc.value.errors == [f'{p}: dh[1].alpha_deg: expected a number, got "x"']
