@@ -12,7 +12,10 @@ import tomllib
 from pathlib import Path
 from typing import Any, Literal, TypeVar
 
+import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
+
+from station.geometry import from_rpy
 
 M = TypeVar("M", bound=BaseModel)
 
@@ -152,3 +155,17 @@ def load_station_config(path: str | Path) -> StationConfig:
     if missing:
         raise ConfigError(missing)
     return config
+
+
+class PoseConfig(StrictModel):
+    """A rigid transform in a config file: translation `xyz_mm` and `rpy_deg` = (roll, pitch, yaw)
+    with R = Rz(yaw)·Ry(pitch)·Rx(roll) (see station.geometry.se3)."""
+
+    xyz_mm: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    rpy_deg: tuple[float, float, float] = (0.0, 0.0, 0.0)
+
+    @property
+    def H(self) -> np.ndarray:
+        """The 4×4 transform."""
+        r, p, y = (float(np.radians(a)) for a in self.rpy_deg)
+        return from_rpy(r, p, y, self.xyz_mm)

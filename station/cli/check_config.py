@@ -1,4 +1,8 @@
-"""`stationctl check-config FILE`: validate a config file, print OK or every error (exit 1)."""
+"""`stationctl check-config FILE`: validate a config file, print OK or every error (exit 1).
+
+A station config is checked with every file it names (robot models, sensors, features); each
+error names the file it is in.
+"""
 
 from __future__ import annotations
 
@@ -7,21 +11,51 @@ from collections.abc import Callable
 from pathlib import Path
 
 from station.config import ConfigError, load_station_config, read_toml
+from station.features import load_features
+from station.kinematics.model_config import load_robot_config
+from station.vision.sensor import load_sensor_model
 
-# kind -> (top-level key that identifies the kind, loader that validates a file of that kind)
+
+def check_station(path: Path) -> None:
+    """The station config and the files it references; all errors are collected."""
+    config = load_station_config(path)
+    errors: list[str] = []
+    checks: list[tuple[Callable[[Path], object], Path]] = [
+        (load_features, path.parent / config.features_file)
+    ]
+    for robot in config.robots:
+        checks.append((load_robot_config, path.parent / robot.model_file))
+        checks.append((load_sensor_model, path.parent / robot.sensor_file))
+    seen: set[Path] = set()
+    for loader, ref in checks:
+        if ref.resolve() in seen:
+            continue
+        seen.add(ref.resolve())
+        try:
+            loader(ref)
+        except ConfigError as exc:
+            errors += exc.errors
+    if errors:
+        raise ConfigError(errors)
+
+
+# kind -> (top-level key that identifies the kind, validator of a file of that kind)
 CONFIG_KINDS: dict[str, tuple[str, Callable[[Path], object]]] = {
-    "station": ("station", load_station_config),
+    "station": ("station", check_station),
+    "robot": ("robot", load_robot_config),
+    "sensor": ("camera", load_sensor_model),
+    "features": ("features", load_features),
 }
 
 
 def detect_kind(path: Path) -> str:
-    """The config kind of a file from its distinctive top-level table."""
+    """The config kind of a file from its distinctive top-level key."""
     data = read_toml(path)
     for kind, (key, _) in CONFIG_KINDS.items():
         if key in data:
             return kind
-    keys = ", ".join(f"[{key}]" for key, _ in CONFIG_KINDS.values())
-    raise ConfigError([f"{path}: unknown config kind: none of the top-level tables {keys}"])
+    keys = ", ".join(key for key, _ in CONFIG_KINDS.values())
+    raise ConfigError([f"{path}: unknown config kind: no top-level {keys}"])
 
 
 def check(path: Path, kind: str | None = None) -> list[str]:
@@ -45,7 +79,7 @@ def run(args: argparse.Namespace) -> int:
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
-    p = subparsers.add_parser("check-config", help="validate a config file")
+    p = subparsers.add_parser("check-config", help="validate a config file (and what it names)")
     p.add_argument("file", help="TOML config file")
     p.add_argument("--kind", choices=sorted(CONFIG_KINDS), help="config kind (default: detect)")
     p.set_defaults(func=run)

@@ -1,5 +1,6 @@
 """Config validation: every error names the file, the dotted path and what was expected."""
 
+import shutil
 from pathlib import Path
 
 import pytest
@@ -32,10 +33,13 @@ calibration_method = "kinematic"
 """
 
 
+CONFIG = Path(__file__).resolve().parents[2] / "config"
+
+
 def write(tmp_path: Path, text: str) -> Path:
-    (tmp_path / "robot.toml").write_text("")
-    (tmp_path / "sensor.toml").write_text("")
-    (tmp_path / "features.toml").write_text("")
+    shutil.copy(CONFIG / "robots" / "up50n.toml", tmp_path / "robot.toml")
+    shutil.copy(CONFIG / "sensors" / "line_cross_v1.toml", tmp_path / "sensor.toml")
+    shutil.copy(CONFIG / "features.toml", tmp_path / "features.toml")
     path = tmp_path / "station.toml"
     path.write_text('features_file = "features.toml"\n' + text)
     return path
@@ -100,3 +104,21 @@ def test_number_expected_message(tmp_path):
     with pytest.raises(ConfigError) as exc:
         load_toml_model(p, Robot)
     assert exc.value.errors == [f'{p}: dh[1].alpha_deg: expected a number, got "x"']
+
+
+def test_referenced_files_are_checked_too(tmp_path, capsys):
+    path = write(tmp_path, GOOD)
+    robot = tmp_path / "robot.toml"
+    robot.write_text(robot.read_text().replace("a_mm = 870.0", 'a_mm = "long"'))
+    assert main(["check-config", str(path)]) == 1
+    assert f'{robot}: joints[1].a_mm: expected a number, got "long"' in capsys.readouterr().out
+
+
+def test_shipped_configs_are_valid():
+    for name in (
+        "station.toml",
+        "features.toml",
+        "robots/up50n.toml",
+        "sensors/line_cross_v1.toml",
+    ):
+        assert main(["check-config", str(CONFIG / name)]) == 0, name

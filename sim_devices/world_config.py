@@ -1,0 +1,165 @@
+"""Validated truth of the simulated world (`config/sim/world.toml`), mm and degrees.
+
+Every true quantity the estimators later recover and every noise figure lives in the file; this
+module only checks its shape. A `*_design` pose is what the drawings say (the station may know
+it); the true pose is the design composed with the `*_error` pose (true = design · error).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated, Literal
+
+from pydantic import Field, model_validator
+
+from station.config import PoseConfig, StrictModel, load_toml_model
+
+Vec3 = tuple[float, float, float]
+Positive = Annotated[float, Field(gt=0)]
+NonNegative = Annotated[float, Field(ge=0)]
+
+
+class TrackerTruth(StrictModel):
+    """Laser tracker: true pose in W and its noise model (MPE = constant + per-metre term)."""
+
+    H_w_t: PoseConfig
+    mpe_constant_mm: NonNegative
+    mpe_per_metre_mm: NonNegative
+    sigma_per_mpe: Positive = Field(description="1σ per axis as a fraction of the MPE")
+    smr_radius_mm: Positive
+    measure_time_s: NonNegative
+
+
+class ArmPlacement(StrictModel):
+    """Where the portable arm stands while a robot's sensor is calibrated."""
+
+    robot: str
+    H_w_a: PoseConfig
+
+
+class ArmTruth(StrictModel):
+    """Portable measuring arm: per-point noise, probe ball, placements."""
+
+    sigma_mm: NonNegative
+    probe_radius_mm: Positive
+    placements: list[ArmPlacement] = Field(min_length=1)
+
+
+class FixtureTruth(StrictModel):
+    """Body fixture: relocation repeatability and the tracker fiducial nests (SMR centres in W)."""
+
+    relocation_sigma_mm: NonNegative
+    relocation_sigma_deg: NonNegative
+    fiducials_w_mm: list[Vec3] = Field(min_length=4)
+
+
+class BodyTruth(StrictModel):
+    """Deviations of real bodies from CAD: a part common to the body type, a part per body."""
+
+    type_deviation_sigma_mm: NonNegative
+    body_deviation_sigma_mm: NonNegative
+    diameter_sigma_mm: NonNegative
+
+
+class KeyGeometry(StrictModel):
+    """Key/pin interface in the key frame K: mating face z = 0 (material below, z < 0), pin hole
+    along −z at the origin, keyway slot along +x. Same on the rod, the sensor and the target."""
+
+    face_radius_mm: Positive
+    pin_hole_radius_mm: Positive
+    pin_hole_depth_mm: Positive
+    keyway_width_mm: Positive
+    keyway_depth_mm: Positive
+    keyway_start_mm: Positive
+    keyway_end_mm: Positive
+    mount_repeatability_mm: NonNegative
+    mount_repeatability_deg: NonNegative
+
+
+class SpherePlate(StrictModel):
+    """Three standard spheres on a plate, centres in the plate frame P."""
+
+    radius_mm: Positive
+    centers_p_mm: tuple[Vec3, Vec3, Vec3]
+    H_s_p_design: PoseConfig = Field(description="where the plate stands, seen from the sensor")
+
+
+class TargetTruth(StrictModel):
+    """Calibration target: SMR nests (SMR centres), small spheres for the sensor, its key."""
+
+    nests_g_mm: list[Vec3] = Field(min_length=4)
+    spheres_g_mm: list[Vec3] = Field(min_length=3)
+    sphere_radius_mm: Positive
+    H_k_g: PoseConfig = Field(description="true target frame in its key frame")
+    H_s_g_view: PoseConfig = Field(description="where the target is fixed for the hand-eye step")
+
+
+class BenchTruth(StrictModel):
+    """Calibration bench beside the arm: where the dismounted sensor and target rest (in A)."""
+
+    H_a_s: PoseConfig
+    H_a_g: PoseConfig
+
+
+class RobotTruth(StrictModel):
+    """One robot: install pose, link errors, compliance, repeatability and its tooling."""
+
+    name: str
+    model_file: str = Field(description="nominal robot model (the estimator's starting point)")
+    H_w_b_design: PoseConfig
+    H_w_b_error: PoseConfig
+    link_errors: list[tuple[float, float, float, float, float, float]] = Field(
+        min_length=6, max_length=6, description="per link (dx, dy, dz mm, rx, ry, rz deg)"
+    )
+    joint_zero_offsets_deg: tuple[float, float, float, float, float, float]
+    stiffness_knm_per_rad: tuple[Positive, Positive, Positive, Positive, Positive, Positive]
+    link_masses_kg: tuple[
+        NonNegative, NonNegative, NonNegative, NonNegative, NonNegative, NonNegative
+    ]
+    link_com_mm: list[Vec3] = Field(
+        min_length=6, max_length=6, description="centre of mass of link i in frame i"
+    )
+    encoder_sigma_deg: NonNegative = Field(description="repeatability the encoders report")
+    hidden_sigma_deg: NonNegative = Field(description="repeatability the encoders do not see")
+    H_f_k_design: PoseConfig = Field(description="rod key frame on the flange, drawing")
+    H_f_k_error: PoseConfig
+    H_f_pin_error: PoseConfig = Field(description="rod pin-hole frame vs the kinematic flange")
+    H_k_s_design: PoseConfig = Field(description="sensor frame in its key frame, drawing")
+    H_k_s_error: PoseConfig
+    sensor_file: str
+    flange_smr_f_mm: Vec3 = Field(description="SMR holder on the flange: SMR centre in F")
+    calibration_joints_deg: tuple[float, float, float, float, float, float] = Field(
+        description="posture where the sensor faces the sphere plate / fixed target"
+    )
+
+
+class WorldConfig(StrictModel):
+    """Top level of `config/sim/world.toml`."""
+
+    schema_version: Literal[1] = 1
+    seed: int
+    station_config: str
+    features_file: str
+    gravity_mm_s2: float = 9806.65
+    tracker: TrackerTruth
+    arm: ArmTruth
+    fixture: FixtureTruth
+    body: BodyTruth
+    key: KeyGeometry
+    sphere_plate: SpherePlate
+    target: TargetTruth
+    bench: BenchTruth
+    robots: list[RobotTruth] = Field(min_length=1)
+
+    @model_validator(mode="after")
+    def _placements_cover_robots(self) -> WorldConfig:
+        names = {r.name for r in self.robots}
+        placed = {p.robot for p in self.arm.placements}
+        if names - placed:
+            raise ValueError(f"arm.placements: no placement for robot(s) {sorted(names - placed)}")
+        return self
+
+
+def load_world_config(path: str | Path) -> WorldConfig:
+    """Read and validate a world file."""
+    return load_toml_model(path, WorldConfig)

@@ -1,0 +1,202 @@
+"""The simulated world: truth operations agree with each other, seeding reproduces, errors."""
+
+import tomllib
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+from sim_devices.postures import PostureError, make_programs, program_for
+from sim_devices.world import BeamBlocked, World, WorldError
+from sim_devices.world_config import load_world_config
+from station.config import ConfigError
+from station.features import Feature
+from station.geometry import (
+    compose,
+    fit_sphere,
+    invert,
+    plane_basis,
+    transform_points,
+    transform_vectors,
+)
+
+CONFIG = Path(__file__).resolve().parents[2] / "config"
+WORLD = CONFIG / "sim" / "world.toml"
+
+
+@pytest.fixture
+def world() -> World:
+    return World.from_file(WORLD)
+
+
+def programs() -> list[dict]:
+    return tomllib.loads((CONFIG / "sim" / "programs.toml").read_text())["postures"]
+
+
+def test_smr_on_flange_is_true_fk_times_offset(world):
+    q = np.radians([10.0, 20.0, -15.0, 5.0, -50.0, 30.0])
+    world.move_robot("r2", q)
+    r = world.robot("r2")
+    H_w_f = compose(
+        r.truth.H_w_b,
+        r.truth.frames(r.q_link_rad + r.truth.gravity_deflection_rad(r.q_link_rad))[-1],
+    )
+    world.place_smr("flange", "r2")
+    expected = transform_points(H_w_f, np.array(r.config.flange_smr_f_mm))
+    np.testing.assert_allclose(world.smr_w(), expected, atol=1e-9)
+    p_t, sigma = world.tracker_measure()
+    assert np.linalg.norm(transform_points(world.H_w_t, p_t) - expected) < 6 * sigma[0]
+
+
+def test_smr_in_target_nest_follows_the_target_on_the_robot(world):
+    world.mount("r1", "target")
+    world.place_smr("target_nest", "2")
+    H_w_g = compose(world.H_w_k("r1"), world.H_k_g)
+    np.testing.assert_allclose(
+        world.smr_w(),
+        transform_points(H_w_g, np.array(world.config.target.nests_g_mm[2])),
+        atol=1e-9,
+    )
+    world.place_smr()
+    with pytest.raises(BeamBlocked):
+        world.tracker_measure()
+
+
+def test_gravity_bends_the_arm_down_and_not_joint_one(world):
+    r = world.robot("r1")
+    q = np.radians([0.0, 30.0, 0.0, 0.0, -60.0, 0.0])
+    dq = r.truth.gravity_deflection_rad(q)
+    # joint 1 is vertical up to the install tilt (hundredths of a degree): almost no torque
+    assert abs(dq[0]) < 1e-6 < abs(dq[1])
+    rigid = compose(r.truth.H_w_b, r.truth.frames(q)[-1])
+    bent = r.truth.H_w_f(q)
+    assert bent[2, 3] < rigid[2, 3] - 0.05  # the flange sags by tenths of a millimetre
+
+
+def test_repeatability_matches_the_datasheet(world):
+    p = programs()[0]
+    pos = []
+    for _ in range(200):
+        world.move_robot(p["robot"], np.radians(p["joints_deg"]))
+        pos.append(world.H_w_s(p["robot"])[:3, 3])
+    spread = np.linalg.norm(np.array(pos) - np.mean(pos, axis=0), axis=1)
+    # UP50N ±0.07 mm: 3σ of the 3D scatter at the sensor in the band 0.04 .. 0.10 mm
+    assert 0.04 < 3 * np.sqrt(np.mean(spread**2)) < 0.10
+
+
+def test_same_seed_same_world_and_noise():
+    a, b = World.from_file(WORLD), World.from_file(WORLD)
+    for w in (a, b):
+        w.load_body("VIN-A")
+        w.place_smr("fiducial", "1")
+    np.testing.assert_array_equal(a.tracker_measure()[0], b.tracker_measure()[0])
+    np.testing.assert_array_equal(a.body.centres_w_mm[7], b.body.centres_w_mm[7])
+    np.testing.assert_array_equal(
+        a.probe(("key", "rod", "face"), 5)[0], b.probe(("key", "rod", "face"), 5)[0]
+    )
+    other = load_world_config(WORLD).model_copy(update={"seed": 7})
+    c = World(other, WORLD.parent)
+    c.place_smr("fiducial", "1")
+    assert not np.array_equal(a.tracker_measure()[0], c.tracker_measure()[0])
+
+
+def test_a_body_keeps_its_deviations_and_moves_with_relocation(world):
+    first = world.load_body("VIN-B").centres_w_mm[7]
+    second = world.load_body("VIN-B")
+    body_frame = invert(second.H_w_body)
+    # in the body's own frame the feature is where it was, up to the first relocation
+    moved = np.linalg.norm(transform_points(body_frame, second.centres_w_mm[7]) - first)
+    assert moved < 0.5
+    assert not np.array_equal(first, second.centres_w_mm[7])
+
+
+def test_arm_probes_lie_on_the_probed_shapes(world):
+    world.put_sensor_on_bench("r1")
+    P, r_probe = world.probe(("plate_sphere", "1"), 40)
+    fit = fit_sphere(P)
+    assert fit.radius_mm == pytest.approx(world.config.sphere_plate.radius_mm + r_probe, abs=0.03)
+    true_c = transform_points(
+        compose(invert(world.H_w_a("r1")), world.H_w_p()),
+        np.array(world.config.sphere_plate.centers_p_mm[1]),
+    )
+    # the calibration fits with the known radius; on a 70° cap that is what pins the centre
+    known = fit_sphere(P, radius_mm=world.config.sphere_plate.radius_mm + r_probe)
+    assert np.linalg.norm(known.center - true_c) < 0.02
+    pin_a, _ = world.probe(("key", "sensor", "pin"), 30)
+    H_k_a = compose(invert(world.key_frame_w("sensor", "r1")), world.H_w_a("r1"))
+    pin_k = transform_points(H_k_a, pin_a)
+    rho = np.hypot(pin_k[:, 0], pin_k[:, 1])  # distance from the pin-hole axis (z of K)
+    np.testing.assert_allclose(rho, world.config.key.pin_hole_radius_mm - r_probe, atol=0.06)
+    assert np.all((pin_k[:, 2] < 0) & (pin_k[:, 2] > -world.config.key.pin_hole_depth_mm))
+
+
+def test_rendered_hole_edge_matches_projection_of_the_true_hole(world):
+    world.load_body("VIN-C")
+    p = next(p for p in programs() if p["feature"] == "F007")
+    world.move_robot(p["robot"], np.radians(p["joints_deg"]))
+    f = world.feature_in_view(p["robot"])
+    assert f is not None and f.name == "F007"
+    sensor = world.robot(p["robot"]).sensor
+    H_s_w = invert(world.H_w_s(p["robot"]))
+    c_s = transform_points(H_s_w, world.body.centres_w_mm[7])
+    n_s = transform_vectors(H_s_w, world.body.normals_w[7])
+    u, v = plane_basis(n_s)
+    t = np.linspace(0, 2 * np.pi, 72, endpoint=False)
+    radius = world.body.diameters_mm[7] / 2
+    image = world.render(p["robot"]).astype(float)
+
+    def project(P):
+        uv, _ = cv2.projectPoints(
+            P, np.zeros(3), np.zeros(3), sensor.camera_matrix, sensor.dist_coeffs
+        )
+        return uv.reshape(-1, 2)
+
+    def sample(uv):
+        return image[np.round(uv[:, 1]).astype(int), np.round(uv[:, 0]).astype(int)]
+
+    ring = lambda r: c_s + r * (np.outer(np.cos(t), u) + np.outer(np.sin(t), v))  # noqa: E731
+    # 0.5 mm (≈ 7 px) inside the rim is the dark cavity, 0.5 mm outside is lit sheet metal
+    inside, outside = sample(project(ring(radius - 0.5))), sample(project(ring(radius + 0.5)))
+    assert np.median(outside) > 2 * np.median(inside) + 20
+
+
+def test_programs_file_is_what_the_generator_makes():
+    rows = make_programs(load_world_config(WORLD), WORLD.parent)
+    stored = programs()
+    assert [r["feature"] for r in rows] == [s["feature"] for s in stored]
+    for r, s in zip(rows, stored, strict=True):
+        np.testing.assert_allclose(r["joints_deg"], s["joints_deg"], atol=1e-5)
+
+
+def test_unreachable_feature_is_named():
+    world = load_world_config(WORLD)
+    far = Feature(
+        id=99,
+        name="F099",
+        kind="surface",
+        nominal_mm=(9000.0, 0.0, 500.0),
+        normal=(0.0, 0.0, 1.0),
+        tolerance_mm=1,
+        normal_tolerance_mm=1,
+        robot="r1",
+        posture=1,
+    )
+    with pytest.raises(PostureError, match=r"feature F099 .* of robot r1"):
+        program_for(world.robots[0], [far], WORLD.parent)
+
+
+def test_world_config_errors_name_the_path(tmp_path):
+    text = WORLD.read_text().replace("sigma_mm = 0.0125", 'sigma_mm = "tiny"')
+    bad = tmp_path / "world.toml"
+    bad.write_text(text)
+    with pytest.raises(ConfigError, match=r'arm\.sigma_mm: expected a number, got "tiny"'):
+        load_world_config(bad)
+
+
+def test_operations_refused_in_the_wrong_state(world):
+    world.mount("r3", "target")
+    with pytest.raises(WorldError, match="sensor is not mounted"):
+        world.H_w_s("r3")
+    with pytest.raises(WorldError, match="no robot 'r9'"):
+        world.robot("r9")
