@@ -35,7 +35,7 @@ from station.vision.sensor import SensorModel, load_sensor_model
 
 Tool = Literal["sensor", "target"]
 KeyOwner = Literal["sensor", "target", "rod"]
-KeySurface = Literal["face", "pin", "keyway"]
+KeySurface = Literal["face", "pin", "keyway_left", "keyway_right"]
 # The plate under the spheres (posts 10 mm high): its surface in the plate frame P.
 PLATE_SURFACE_Z_MM = -15.0
 
@@ -311,7 +311,8 @@ class World:
         """n probe-centre points (A frame, mm, with noise) on an artefact, and the probe radius.
 
         artefact: ("plate_sphere", i), ("target_sphere", i), ("target_smr", j), or
-        ("key", owner, surface) with owner sensor/target/rod and surface face/pin/keyway.
+        ("key", owner, surface) with owner sensor/target/rod and surface face, pin, keyway_left
+        or keyway_right.
         """
         rng = self._rng("arm")
         r_probe = self.config.arm.probe_radius_mm
@@ -443,12 +444,13 @@ def _key_probe_points(
         if rho <= 0:
             raise WorldError("the probe ball does not fit in the pin hole")
         return np.column_stack([rho * np.cos(a), rho * np.sin(a), z])
-    if surface == "keyway":
+    if surface in ("keyway_left", "keyway_right"):
         half = key.keyway_width_mm / 2 - r_probe
         if half <= 0:
             raise WorldError("the probe ball does not fit in the keyway")
         x = rng.uniform(key.keyway_start_mm + r_probe, key.keyway_end_mm - r_probe, n)
         z = -rng.uniform(0.5, key.keyway_depth_mm - 0.5, n)
-        side = np.where(np.arange(n) % 2 == 0, 1.0, -1.0)
-        return np.column_stack([x, side * half, z])
-    raise WorldError(f"unknown key surface {surface!r} (face, pin, keyway)")
+        # looking down the slot from the pin hole (x ahead, z up), the left wall is at +y
+        side = 1.0 if surface == "keyway_left" else -1.0
+        return np.column_stack([x, np.full(n, side * half), z])
+    raise WorldError(f"unknown key surface {surface!r} (face, pin, keyway_left, keyway_right)")
