@@ -19,6 +19,7 @@ import numpy as np
 from sim_devices.camera_render import render_hole, render_spheres, render_surface
 from sim_devices.truth_robot import TruthRobot
 from sim_devices.world_config import KeyGeometry, RobotTruth, WorldConfig, load_world_config
+from station.calibration.artefact_config import load_artefacts
 from station.features import Feature, load_features
 from station.geometry import (
     compose,
@@ -81,6 +82,7 @@ class World:
         self.config = config
         self._streams: dict[str, np.random.Generator] = {}
         self.features = load_features(base_dir / config.features_file)
+        self.artefacts = load_artefacts(base_dir / config.artefacts_file)
         self.robots: dict[str, RobotState] = {}
         for rc in config.robots:
             nominal = load_robot_model(base_dir / rc.model_file)
@@ -256,12 +258,12 @@ class World:
             raise BeamBlocked("no SMR in the beam")
         kind, arg = self.smr_at[0], self.smr_at[1]
         if kind == "fiducial":
-            fids = self.config.fixture.fiducials_w_mm
+            fids = self.artefacts.fixture.fiducials_w_mm
             if not 0 <= int(arg) < len(fids):
                 raise BeamBlocked(f"fiducial nest {arg} does not exist")
             return np.array(fids[int(arg)])
         if kind == "target_nest":
-            nests = self.config.target.nests_g_mm
+            nests = self.artefacts.target.nests_g_mm
             if not 0 <= int(arg) < len(nests):
                 raise BeamBlocked(f"target nest {arg} does not exist")
             return transform_points(self.H_w_g(), np.array(nests[int(arg)]))
@@ -318,18 +320,22 @@ class World:
         r_probe = self.config.arm.probe_radius_mm
         kind = artefact[0]
         if kind == "plate_sphere":
-            c = self.config.sphere_plate.centers_p_mm[int(artefact[1])]
+            c = self.artefacts.sphere_plate.centers_p_mm[int(artefact[1])]
             H = self.H_w_p()
-            P_w = _sphere_cap(H, np.array(c), self.config.sphere_plate.radius_mm + r_probe, n, rng)
+            P_w = _sphere_cap(
+                H, np.array(c), self.artefacts.sphere_plate.radius_mm + r_probe, n, rng
+            )
         elif kind in ("target_sphere", "target_smr"):
-            t = self.config.target
+            t = self.artefacts.target
             c = (
                 t.spheres_g_mm[int(artefact[1])]
                 if kind == "target_sphere"
                 else t.nests_g_mm[int(artefact[1])]
             )
             radius = (
-                t.sphere_radius_mm if kind == "target_sphere" else self.config.tracker.smr_radius_mm
+                t.sphere_radius_mm
+                if kind == "target_sphere"
+                else self.artefacts.target.smr_radius_mm
             )
             P_w = _sphere_cap(self.H_w_g(), np.array(c), radius + r_probe, n, rng)
         elif kind == "key":
@@ -368,13 +374,13 @@ class World:
         rng = self._rng(f"camera-{name}")
         H_s_w = invert(self.H_w_s(name))
         if self.sensor_on_bench == name:
-            sp = self.config.sphere_plate
+            sp = self.artefacts.sphere_plate
             H_s_p = compose(H_s_w, self.H_w_p())
             centres = transform_points(H_s_p, np.array(sp.centers_p_mm))
             plate = compose(H_s_p, translation((0.0, 0.0, PLATE_SURFACE_Z_MM)))
             return render_spheres(r.sensor, centres, sp.radius_mm, rng, H_s_plate=plate)
         if self.target_at == ("stand", name):
-            t = self.config.target
+            t = self.artefacts.target
             H_s_g = compose(H_s_w, self.H_w_g())
             centres = transform_points(H_s_g, np.array(t.spheres_g_mm))
             plate = compose(H_s_g, translation((0.0, 0.0, -t.sphere_radius_mm - 10.0)))

@@ -26,7 +26,6 @@ class TrackerTruth(StrictModel):
     mpe_constant_mm: NonNegative
     mpe_per_metre_mm: NonNegative
     sigma_per_mpe: Positive = Field(description="1σ per axis as a fraction of the MPE")
-    smr_radius_mm: Positive
     measure_time_s: NonNegative
 
 
@@ -46,11 +45,10 @@ class ArmTruth(StrictModel):
 
 
 class FixtureTruth(StrictModel):
-    """Body fixture: relocation repeatability and the tracker fiducial nests (SMR centres in W)."""
+    """Body fixture: relocation repeatability (its fiducials are in the artefacts file)."""
 
     relocation_sigma_mm: NonNegative
     relocation_sigma_deg: NonNegative
-    fiducials_w_mm: list[Vec3] = Field(min_length=4)
 
 
 class BodyTruth(StrictModel):
@@ -77,19 +75,14 @@ class KeyGeometry(StrictModel):
 
 
 class SpherePlate(StrictModel):
-    """Three standard spheres on a plate, centres in the plate frame P."""
+    """Where the sphere plate (geometry in the artefacts file) stands during calibration."""
 
-    radius_mm: Positive
-    centers_p_mm: tuple[Vec3, Vec3, Vec3]
     H_s_p_design: PoseConfig = Field(description="where the plate stands, seen from the sensor")
 
 
 class TargetTruth(StrictModel):
-    """Calibration target: SMR nests (SMR centres), small spheres for the sensor, its key."""
+    """The calibration target's key and where it is fixed (geometry in the artefacts file)."""
 
-    nests_g_mm: list[Vec3] = Field(min_length=4)
-    spheres_g_mm: list[Vec3] = Field(min_length=3)
-    sphere_radius_mm: Positive
     H_k_g: PoseConfig = Field(description="true target frame in its key frame")
     H_s_g_view: PoseConfig = Field(description="where the target is fixed for the hand-eye step")
 
@@ -140,6 +133,7 @@ class WorldConfig(StrictModel):
     seed: int
     station_config: str
     features_file: str
+    artefacts_file: str
     gravity_mm_s2: float = 9806.65
     tracker: TrackerTruth
     arm: ArmTruth

@@ -38,10 +38,10 @@ def test_probed_sphere_centre_within_noise(world):
     errors = []
     for i in range(3):
         P, r = world.probe(("plate_sphere", str(i)), 15)
-        s = probed_sphere(P, r, world.config.sphere_plate.radius_mm)
+        s = probed_sphere(P, r, world.artefacts.sphere_plate.radius_mm)
         truth = transform_points(
             compose(invert(world.H_w_a("r1")), world.H_w_p()),
-            np.array(world.config.sphere_plate.centers_p_mm[i]),
+            np.array(world.artefacts.sphere_plate.centers_p_mm[i]),
         )
         errors.append(np.linalg.norm(s.centre_mm - truth))
     # σ 0.0125 mm per point, 15 points on a 70° cap: centre error ~ 0.01 mm
@@ -50,11 +50,11 @@ def test_probed_sphere_centre_within_noise(world):
 
 def test_a_probe_slip_is_refused(world):
     P, r = world.probe(("plate_sphere", "0"), 15)
-    centre = probed_sphere(P, r, world.config.sphere_plate.radius_mm).centre_mm
+    centre = probed_sphere(P, r, world.artefacts.sphere_plate.radius_mm).centre_mm
     out = (P[3] - centre) / np.linalg.norm(P[3] - centre)
     P[3] += 0.4 * out  # the ball slipped off a speck of dirt: 0.4 mm outward
     with pytest.raises(CalibrationError, match=r"S1: .*RMS .* over the limit"):
-        probed_sphere(P, r, world.config.sphere_plate.radius_mm, name="S1")
+        probed_sphere(P, r, world.artefacts.sphere_plate.radius_mm, name="S1")
 
 
 def test_key_frame_against_truth(world):
@@ -80,7 +80,7 @@ def test_collinear_spheres_report_the_angle():
 
 
 def fiducial_data(world):
-    known = {f"F{i + 1}": np.array(p) for i, p in enumerate(world.config.fixture.fiducials_w_mm)}
+    known = {f"F{i + 1}": np.array(p) for i, p in enumerate(world.artefacts.fixture.fiducials_w_mm)}
     measured = {}
     for i, name in enumerate(known):
         world.place_smr("fiducial", str(i))
@@ -105,7 +105,7 @@ def test_fiducial_over_its_limit_is_named(world):
 
 def test_occluded_nests_are_named(world):
     world.mount("r1", "target")
-    nests = {f"N{i + 1}": np.array(p) for i, p in enumerate(world.config.target.nests_g_mm)}
+    nests = {f"N{i + 1}": np.array(p) for i, p in enumerate(world.artefacts.target.nests_g_mm)}
     measured = {}
     for i, name in enumerate(nests):
         world.place_smr("target_nest", str(i))

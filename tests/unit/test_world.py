@@ -55,7 +55,7 @@ def test_smr_in_target_nest_follows_the_target_on_the_robot(world):
     H_w_g = compose(world.H_w_k("r1"), world.H_k_g)
     np.testing.assert_allclose(
         world.smr_w(),
-        transform_points(H_w_g, np.array(world.config.target.nests_g_mm[2])),
+        transform_points(H_w_g, np.array(world.artefacts.target.nests_g_mm[2])),
         atol=1e-9,
     )
     world.place_smr()
@@ -115,13 +115,15 @@ def test_arm_probes_lie_on_the_probed_shapes(world):
     world.put_sensor_on_bench("r1")
     P, r_probe = world.probe(("plate_sphere", "1"), 40)
     fit = fit_sphere(P)
-    assert fit.radius_mm == pytest.approx(world.config.sphere_plate.radius_mm + r_probe, abs=0.03)
+    assert fit.radius_mm == pytest.approx(
+        world.artefacts.sphere_plate.radius_mm + r_probe, abs=0.03
+    )
     true_c = transform_points(
         compose(invert(world.H_w_a("r1")), world.H_w_p()),
-        np.array(world.config.sphere_plate.centers_p_mm[1]),
+        np.array(world.artefacts.sphere_plate.centers_p_mm[1]),
     )
     # the calibration fits with the known radius; on a 70° cap that is what pins the centre
-    known = fit_sphere(P, radius_mm=world.config.sphere_plate.radius_mm + r_probe)
+    known = fit_sphere(P, radius_mm=world.artefacts.sphere_plate.radius_mm + r_probe)
     assert np.linalg.norm(known.center - true_c) < 0.02
     pin_a, _ = world.probe(("key", "sensor", "pin"), 30)
     H_k_a = compose(invert(world.key_frame_w("sensor", "r1")), world.H_w_a("r1"))
