@@ -128,6 +128,7 @@ class StationConfig(StrictModel):
     station: StationSection
     robots: list[RobotEntry] = Field(min_length=1)
     features_file: str
+    artefacts_file: str
 
     @field_validator("robots")
     @classmethod
@@ -150,8 +151,10 @@ def load_station_config(path: str | Path) -> StationConfig:
             ref = getattr(robot, field)
             if not (base / ref).is_file():
                 missing.append(f"{path}: robots[{i}].{field}: file not found: {base / ref}")
-    if not (base / config.features_file).is_file():
-        missing.append(f"{path}: features_file: file not found: {base / config.features_file}")
+    for field in ("features_file", "artefacts_file"):
+        ref = base / getattr(config, field)
+        if not ref.is_file():
+            missing.append(f"{path}: {field}: file not found: {ref}")
     if missing:
         raise ConfigError(missing)
     return config

@@ -10,6 +10,7 @@ import argparse
 from collections.abc import Callable
 from pathlib import Path
 
+from station.calibration.artefact_config import load_artefacts
 from station.config import ConfigError, load_station_config, read_toml
 from station.features import load_features
 from station.kinematics.model_config import load_robot_config
@@ -21,7 +22,8 @@ def check_station(path: Path) -> None:
     config = load_station_config(path)
     errors: list[str] = []
     checks: list[tuple[Callable[[Path], object], Path]] = [
-        (load_features, path.parent / config.features_file)
+        (load_features, path.parent / config.features_file),
+        (load_artefacts, path.parent / config.artefacts_file),
     ]
     for robot in config.robots:
         checks.append((load_robot_config, path.parent / robot.model_file))
@@ -45,6 +47,7 @@ CONFIG_KINDS: dict[str, tuple[str, Callable[[Path], object]]] = {
     "robot": ("robot", load_robot_config),
     "sensor": ("camera", load_sensor_model),
     "features": ("features", load_features),
+    "artefacts": ("sphere_plate", load_artefacts),
 }
 
 

@@ -40,8 +40,9 @@ def write(tmp_path: Path, text: str) -> Path:
     shutil.copy(CONFIG / "robots" / "up50n.toml", tmp_path / "robot.toml")
     shutil.copy(CONFIG / "sensors" / "line_cross_v1.toml", tmp_path / "sensor.toml")
     shutil.copy(CONFIG / "features.toml", tmp_path / "features.toml")
+    shutil.copy(CONFIG / "artefacts.toml", tmp_path / "artefacts.toml")
     path = tmp_path / "station.toml"
-    path.write_text('features_file = "features.toml"\n' + text)
+    path.write_text('features_file = "features.toml"\nartefacts_file = "artefacts.toml"\n' + text)
     return path
 
 
