@@ -6,9 +6,9 @@ import argparse
 import sys
 from collections.abc import Sequence
 
-from station.cli import check_config
+from station.cli import check_config, robot
 
-SUBCOMMAND_MODULES = (check_config,)
+SUBCOMMAND_MODULES = (check_config, robot)
 
 
 def build_parser() -> argparse.ArgumentParser:

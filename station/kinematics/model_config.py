@@ -1,0 +1,127 @@
+"""Robot model files (TOML or JSON): DH table, joint limits, controller convention, tool.
+
+Units in the file: mm and degrees. One `[[joints]]` entry per joint, base to flange. Link i is
+
+    A_i = Rz(theta_i) · Tz(d_i) · Tx(a_i) · Rx(alpha_i) · Ry(beta_i),
+    theta_i = q_i + theta_offset_i,
+
+standard Denavit-Hartenberg (paper eq. 5) when beta_i = 0. `beta_deg` is the Hayati rotation about
+the new y axis, used for links whose neighbouring joint axes are (nearly) parallel, where standard
+DH is ill-conditioned; identified models carry it. The controller reports joint angles q_ctrl;
+the model's joint angle is `q = controller_sign · q_ctrl + controller_offset`.
+
+`[tool]` (optional) is the flange-to-tool transform H_f_tool: translation `xyz_mm` and rotation
+`rpy_deg` = (roll, pitch, yaw) with R = Rz(yaw)·Ry(pitch)·Rx(roll).
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Annotated, Literal
+
+from pydantic import Field, model_validator
+
+from station.config import ConfigError, StrictModel, load_toml_model, validate
+
+Number = Annotated[float, Field(strict=True, allow_inf_nan=False)]
+
+
+class JointConfig(StrictModel):
+    """One joint and the link that follows it (mm, deg)."""
+
+    name: str = Field(min_length=1)
+    a_mm: Number
+    d_mm: Number
+    alpha_deg: Number
+    theta_offset_deg: Number = 0.0
+    beta_deg: Number = 0.0
+    min_deg: Number
+    max_deg: Number
+    controller_sign: Literal[1, -1] = 1
+    controller_offset_deg: Number = 0.0
+
+    @model_validator(mode="after")
+    def _limits_ordered(self) -> JointConfig:
+        if not self.min_deg < self.max_deg:
+            raise ValueError(
+                f"joint {self.name}: min_deg ({self.min_deg}) must be below max_deg "
+                f"({self.max_deg})"
+            )
+        return self
+
+
+class ToolConfig(StrictModel):
+    """Flange-to-tool transform H_f_tool (mm, deg)."""
+
+    xyz_mm: tuple[Number, Number, Number]
+    rpy_deg: tuple[Number, Number, Number] = (0.0, 0.0, 0.0)
+
+
+class RobotSection(StrictModel):
+    """Identity of the model."""
+
+    name: str = Field(min_length=1)
+    description: str = ""
+
+
+class RobotModelConfig(StrictModel):
+    """Top level of a robot model file."""
+
+    schema_version: Literal[1] = 1
+    robot: RobotSection
+    joints: list[JointConfig] = Field(min_length=1)
+    tool: ToolConfig | None = None
+
+
+def load_robot_config(path: str | Path) -> RobotModelConfig:
+    """Read and validate a robot model file (`.toml` or `.json`); errors raise ConfigError."""
+    path = Path(path)
+    if path.suffix.lower() == ".json":
+        try:
+            data = json.loads(path.read_text())
+        except FileNotFoundError:
+            raise ConfigError([f"{path}: file not found"]) from None
+        except json.JSONDecodeError as exc:
+            raise ConfigError([f"{path}: JSON syntax error: {exc}"]) from None
+        if not isinstance(data, dict):
+            raise ConfigError([f"{path}: (top level): expected a table, got {type(data).__name__}"])
+        return validate(str(path), data, RobotModelConfig)
+    return load_toml_model(path, RobotModelConfig)
+
+
+def _toml_value(value: object) -> str:
+    if isinstance(value, str):
+        return json.dumps(value)  # a JSON string literal is a valid TOML basic string
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, int):
+        return str(value)
+    if isinstance(value, float):
+        return repr(value)  # shortest text that round-trips the float exactly
+    if isinstance(value, tuple | list):
+        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
+    raise TypeError(f"no TOML form for {type(value).__name__}")
+
+
+def robot_config_to_toml(config: RobotModelConfig, header: str = "") -> str:
+    """TOML text of a robot model; `header` lines become leading comments."""
+    lines = [f"# {line}" if line else "#" for line in header.splitlines()]
+    lines += [f"schema_version = {config.schema_version}", "", "[robot]"]
+    lines += [f"{k} = {_toml_value(v)}" for k, v in config.robot.model_dump().items()]
+    for joint in config.joints:
+        lines += ["", "[[joints]]"]
+        lines += [f"{k} = {_toml_value(v)}" for k, v in joint.model_dump().items()]
+    if config.tool is not None:
+        lines += ["", "[tool]"]
+        lines += [f"{k} = {_toml_value(v)}" for k, v in config.tool.model_dump().items()]
+    return "\n".join(lines) + "\n"
+
+
+def save_robot_config(config: RobotModelConfig, path: str | Path, header: str = "") -> None:
+    """Write a robot model file; `.json` writes JSON, anything else TOML."""
+    path = Path(path)
+    if path.suffix.lower() == ".json":
+        path.write_text(config.model_dump_json(indent=2) + "\n")
+    else:
+        path.write_text(robot_config_to_toml(config, header))

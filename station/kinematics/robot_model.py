@@ -1,0 +1,186 @@
+"""`RobotModel`: a serial robot's kinematic parameters in code units (mm, rad).
+
+Link i maps frame i into frame i-1:
+`A_i(q_i) = Rz(q_i + theta_offset_i) · Tz(d_i) · Tx(a_i) · Rx(alpha_i) · Ry(beta_i)`;
+`H_b_f(q) = A_1 · … · A_n` (base b = frame 0, flange f = frame n). beta = 0 is standard DH.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from station.geometry import check_transform, from_rpy, to_rpy
+from station.kinematics.errors import KinematicsError
+from station.kinematics.model_config import (
+    JointConfig,
+    RobotModelConfig,
+    RobotSection,
+    ToolConfig,
+    load_robot_config,
+    save_robot_config,
+)
+
+_ARRAYS = (
+    "a_mm",
+    "d_mm",
+    "alpha_rad",
+    "theta_offset_rad",
+    "beta_rad",
+    "q_min_rad",
+    "q_max_rad",
+    "controller_sign",
+    "controller_offset_rad",
+)
+
+
+@dataclass(frozen=True, eq=False)
+class RobotModel:
+    """Kinematic parameters, one entry per joint (arrays of shape (n,), read-only).
+
+    `H_f_tool` is the flange-to-tool transform (None: no tool, the tool frame is the flange).
+    """
+
+    name: str
+    joint_names: tuple[str, ...]
+    a_mm: np.ndarray
+    d_mm: np.ndarray
+    alpha_rad: np.ndarray
+    theta_offset_rad: np.ndarray
+    beta_rad: np.ndarray
+    q_min_rad: np.ndarray
+    q_max_rad: np.ndarray
+    controller_sign: np.ndarray
+    controller_offset_rad: np.ndarray
+    H_f_tool: np.ndarray | None = None
+    description: str = ""
+
+    def __post_init__(self) -> None:
+        n = len(self.joint_names)
+        if n < 1:
+            raise KinematicsError(f"robot {self.name}: needs at least one joint")
+        for field in _ARRAYS:
+            arr = np.array(getattr(self, field), dtype=float).reshape(-1)
+            if arr.shape != (n,) or not np.all(np.isfinite(arr)):
+                raise KinematicsError(
+                    f"robot {self.name}: {field}: expected {n} finite numbers, got {arr.tolist()}"
+                )
+            arr.setflags(write=False)
+            object.__setattr__(self, field, arr)
+        if np.any(self.q_min_rad >= self.q_max_rad):
+            bad = [self.joint_names[i] for i in np.flatnonzero(self.q_min_rad >= self.q_max_rad)]
+            raise KinematicsError(f"robot {self.name}: joint limits min >= max for {bad}")
+        if not np.all(np.abs(self.controller_sign) == 1.0):
+            raise KinematicsError(f"robot {self.name}: controller_sign must be +1 or -1")
+        if self.H_f_tool is not None:
+            H = check_transform(self.H_f_tool, "H_f_tool").copy()
+            H.setflags(write=False)
+            object.__setattr__(self, "H_f_tool", H)
+
+    @property
+    def n_joints(self) -> int:
+        return len(self.joint_names)
+
+    @property
+    def tool(self) -> np.ndarray:
+        """H_f_tool, identity when the model has no tool."""
+        return np.eye(4) if self.H_f_tool is None else self.H_f_tool.copy()
+
+    def replace(self, **changes: object) -> RobotModel:
+        """A copy with some fields changed (validated again)."""
+        return dataclasses.replace(self, **changes)
+
+    def check_joints(self, q_rad: np.ndarray, name: str = "q_rad") -> np.ndarray:
+        """q as a float (n,) array, or KinematicsError naming `name`."""
+        q = np.asarray(q_rad, dtype=float)
+        if q.shape != (self.n_joints,) or not np.all(np.isfinite(q)):
+            raise KinematicsError(
+                f"{name}: expected {self.n_joints} finite joint angles, got {np.asarray(q_rad)!r}"
+            )
+        return q
+
+    def within_limits(self, q_rad: np.ndarray, tol_rad: float = 1e-9) -> np.ndarray:
+        """Per joint (bool array): lies within [min, max] (…, n)."""
+        q = np.asarray(q_rad, dtype=float)
+        return (q >= self.q_min_rad - tol_rad) & (q <= self.q_max_rad + tol_rad)
+
+    def joints_from_controller(self, q_ctrl_rad: np.ndarray) -> np.ndarray:
+        """Model joint angles q = sign·q_ctrl + offset (rad, works on (…, n) arrays)."""
+        return self.controller_sign * np.asarray(q_ctrl_rad, dtype=float) + (
+            self.controller_offset_rad
+        )
+
+    def joints_to_controller(self, q_rad: np.ndarray) -> np.ndarray:
+        """Controller joint angles q_ctrl = sign·(q − offset) (rad, (…, n) arrays)."""
+        return self.controller_sign * (np.asarray(q_rad, dtype=float) - self.controller_offset_rad)
+
+    @classmethod
+    def from_config(cls, config: RobotModelConfig) -> RobotModel:
+        """Model from a validated config (deg → rad)."""
+        joints = config.joints
+
+        def col(field: str) -> np.ndarray:
+            return np.array([getattr(j, field) for j in joints], dtype=float)
+
+        tool = None
+        if config.tool is not None:
+            roll, pitch, yaw = np.radians(config.tool.rpy_deg)
+            tool = from_rpy(roll, pitch, yaw, np.array(config.tool.xyz_mm))
+        return cls(
+            name=config.robot.name,
+            description=config.robot.description,
+            joint_names=tuple(j.name for j in joints),
+            a_mm=col("a_mm"),
+            d_mm=col("d_mm"),
+            alpha_rad=np.radians(col("alpha_deg")),
+            theta_offset_rad=np.radians(col("theta_offset_deg")),
+            beta_rad=np.radians(col("beta_deg")),
+            q_min_rad=np.radians(col("min_deg")),
+            q_max_rad=np.radians(col("max_deg")),
+            controller_sign=col("controller_sign"),
+            controller_offset_rad=np.radians(col("controller_offset_deg")),
+            H_f_tool=tool,
+        )
+
+    def to_config(self) -> RobotModelConfig:
+        """Config of this model (rad → deg), ready to be saved."""
+        joints = [
+            JointConfig(
+                name=self.joint_names[i],
+                a_mm=float(self.a_mm[i]),
+                d_mm=float(self.d_mm[i]),
+                alpha_deg=float(np.degrees(self.alpha_rad[i])),
+                theta_offset_deg=float(np.degrees(self.theta_offset_rad[i])),
+                beta_deg=float(np.degrees(self.beta_rad[i])),
+                min_deg=float(np.degrees(self.q_min_rad[i])),
+                max_deg=float(np.degrees(self.q_max_rad[i])),
+                controller_sign=int(self.controller_sign[i]),
+                controller_offset_deg=float(np.degrees(self.controller_offset_rad[i])),
+            )
+            for i in range(self.n_joints)
+        ]
+        tool = None
+        if self.H_f_tool is not None:
+            roll, pitch, yaw, t = to_rpy(self.H_f_tool)
+            tool = ToolConfig(
+                xyz_mm=tuple(float(v) for v in t),
+                rpy_deg=tuple(float(v) for v in np.degrees([roll, pitch, yaw])),
+            )
+        return RobotModelConfig(
+            robot=RobotSection(name=self.name, description=self.description),
+            joints=joints,
+            tool=tool,
+        )
+
+
+def load_robot_model(path: str | Path) -> RobotModel:
+    """Load a robot model file (`.toml` or `.json`); bad content raises ConfigError."""
+    return RobotModel.from_config(load_robot_config(path))
+
+
+def save_robot_model(model: RobotModel, path: str | Path, header: str = "") -> None:
+    """Write a robot model file (`.json` → JSON, else TOML with `header` as comments)."""
+    save_robot_config(model.to_config(), path, header)

@@ -1,0 +1,193 @@
+"""Kinematic identification from simulated tracker measurements of an SMR on the flange."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from station.geometry import from_rpy
+from station.kinematics import (
+    InsufficientDataError,
+    RobotModel,
+    UnidentifiableError,
+    identify,
+    load_robot_model,
+    predict_smr_points,
+    save_robot_model,
+    select_parameters,
+)
+
+UP50N = Path(__file__).resolve().parents[2] / "config" / "robots" / "up50n.toml"
+H_T_B_TRUE = from_rpy(0.02, -0.03, 2.4, np.array([3200.0, -1400.0, -650.0]))
+SMR_TRUE_MM = np.array([35.0, -42.0, 118.0])
+
+
+@pytest.fixture(scope="module")
+def nominal() -> RobotModel:
+    return load_robot_model(UP50N)
+
+
+def with_dh_errors(model: RobotModel, seed: int) -> RobotModel:
+    """Standard DH errors on every joint: lengths ±1 mm, angles ±0.05°."""
+    rng = np.random.default_rng(seed)
+    n = model.n_joints
+    return model.replace(
+        a_mm=model.a_mm + rng.uniform(-1.0, 1.0, n),
+        d_mm=model.d_mm + rng.uniform(-1.0, 1.0, n),
+        alpha_rad=model.alpha_rad + np.radians(rng.uniform(-0.05, 0.05, n)),
+        theta_offset_rad=model.theta_offset_rad + np.radians(rng.uniform(-0.05, 0.05, n)),
+    )
+
+
+def poses(model: RobotModel, n: int, seed: int) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    lo = np.maximum(model.q_min_rad, -np.pi)
+    hi = np.minimum(model.q_max_rad, np.pi)
+    return rng.uniform(0.8 * lo, 0.8 * hi, (n, model.n_joints))
+
+
+def measure(truth: RobotModel, Q: np.ndarray, noise_mm: float, seed: int) -> np.ndarray:
+    P = predict_smr_points(truth, H_T_B_TRUE, SMR_TRUE_MM, Q)
+    return P + np.random.default_rng(seed).normal(0.0, noise_mm, P.shape)
+
+
+def frames_at_zero(model: RobotModel, H_t_b: np.ndarray) -> list[np.ndarray]:
+    """Frames 0..n in the tracker at q = 0, by a plain DH product (independent of the package)."""
+    out = [H_t_b]
+    for i in range(model.n_joints):
+        th, al, be = model.theta_offset_rad[i], model.alpha_rad[i], model.beta_rad[i]
+        Rz = np.array([[np.cos(th), -np.sin(th), 0], [np.sin(th), np.cos(th), 0], [0, 0, 1]])
+        Rx = np.array([[1, 0, 0], [0, np.cos(al), -np.sin(al)], [0, np.sin(al), np.cos(al)]])
+        Ry = np.array([[np.cos(be), 0, np.sin(be)], [0, 1, 0], [-np.sin(be), 0, np.cos(be)]])
+        A = np.eye(4)
+        A[:3, :3] = Rz @ Rx @ Ry
+        A[:3, 3] = Rz @ np.array([model.a_mm[i], 0.0, model.d_mm[i]])
+        out.append(out[-1] @ A)
+    return out
+
+
+def test_noiseless_identification_predicts_holdout_and_recovers_identifiable_geometry(
+    nominal: RobotModel,
+) -> None:
+    truth = with_dh_errors(nominal, seed=11)
+    Q, Qh = poses(nominal, 60, 1), poses(nominal, 100, 2)
+    result = identify(
+        nominal,
+        Q,
+        measure(truth, Q, 0.0, 3),
+        holdout_Q_rad=Qh,
+        holdout_P_t_mm=measure(truth, Qh, 0.0, 4),
+    )
+    rep = result.report
+    assert rep.holdout_rms_mm < 1e-4 and rep.holdout_max_mm < 1e-4
+    assert rep.residual_max_mm < 1e-4
+    assert rep.nominal_holdout_rms_mm > 0.5  # the injected errors matter
+
+    # Every identifiable combination: the six joint axes (lines) and the SMR at q = 0, in T.
+    true_frames = frames_at_zero(truth, H_T_B_TRUE)
+    id_frames = frames_at_zero(result.model, result.H_t_b)
+    for i in range(6):
+        z_true, o_true = true_frames[i][:3, 2], true_frames[i][:3, 3]
+        z_id, o_id = id_frames[i][:3, 2], id_frames[i][:3, 3]
+        assert z_true @ z_id > 0 and np.linalg.norm(np.cross(z_true, z_id)) < 1e-6, f"axis {i + 1}"
+        off = o_id - o_true
+        assert np.linalg.norm(off - (off @ z_true) * z_true) < 1e-4, f"axis {i + 1} position"
+    smr_true = true_frames[6][:3, :3] @ SMR_TRUE_MM + true_frames[6][:3, 3]
+    smr_id = id_frames[6][:3, :3] @ result.p_f_smr_mm + id_frames[6][:3, 3]
+    assert np.linalg.norm(smr_id - smr_true) < 1e-4
+
+    # Parameters outside any redundancy or re-parameterisation match one to one.
+    for i, k in [(0, "a"), (0, "alpha"), (2, "a"), (2, "alpha")] + [
+        (j, p) for j in (3, 4) for p in ("theta", "d", "a", "alpha")
+    ]:
+        field = {"theta": "theta_offset_rad", "d": "d_mm", "a": "a_mm", "alpha": "alpha_rad"}[k]
+        tol = 1e-6 if field.endswith("_rad") else 1e-4
+        got, want = getattr(result.model, field)[i], getattr(truth, field)[i]
+        assert abs(got - want) < tol, f"{nominal.joint_names[i]}.{field}"
+
+
+def test_with_tracker_noise_compensation_cuts_holdout_error_at_least_fivefold(
+    nominal: RobotModel,
+) -> None:
+    truth = with_dh_errors(nominal, seed=12)
+    Q, Qh = poses(nominal, 100, 5), poses(nominal, 100, 6)
+    rep = identify(
+        nominal,
+        Q,
+        measure(truth, Q, 0.02, 7),
+        holdout_Q_rad=Qh,
+        holdout_P_t_mm=measure(truth, Qh, 0.02, 8),
+    ).report
+    assert rep.nominal_holdout_rms_mm >= 5.0 * rep.holdout_rms_mm
+    # σ = 0.02 mm per axis is 0.035 mm as a 3D RMS: the fit sits at the noise floor.
+    assert rep.holdout_rms_mm < 0.05
+    assert rep.condition_number < 1e3
+
+
+def test_redundant_parameters_are_detected_fixed_and_reported(nominal: RobotModel) -> None:
+    free, fixed = select_parameters(nominal)
+    reasons = {f.name: f.reason for f in fixed}
+    assert len(free) == 27  # 6 lines × 4 + 3 for the SMR point: position-only measurements
+    assert reasons["S.theta_offset_deg"] == "redundant with base.rz_deg"
+    assert reasons["S.d_mm"] == "redundant with base.tz_mm"
+    for p in ("theta_offset_deg", "d_mm", "a_mm", "alpha_deg"):
+        assert reasons[f"T.{p}"].startswith("redundant with smr.")
+    assert reasons["L.d_mm"].startswith("Hayati link: axes of L and U are parallel")
+    assert "L.beta_deg" not in reasons
+    assert {f"{j}.beta_deg" for j in "SURBT"} <= set(reasons)
+    assert len(reasons) == 12 and len(free) + len(reasons) == 9 + 5 * 6  # base, SMR, 5 per joint
+
+    truth = with_dh_errors(nominal, seed=13)
+    Q = poses(nominal, 40, 9)
+    result = identify(nominal, Q, measure(truth, Q, 0.0, 10))
+    names = {p.name for p in result.report.estimated}
+    assert names.isdisjoint(reasons)
+    assert len(names) == 27
+    # Fixed parameters keep their nominal values in the identified model.
+    assert result.model.theta_offset_rad[0] == nominal.theta_offset_rad[0]
+    assert result.model.d_mm[0] == nominal.d_mm[0] and result.model.d_mm[1] == nominal.d_mm[1]
+    np.testing.assert_array_equal(result.model.a_mm[5], nominal.a_mm[5])
+    assert result.model.beta_rad[1] != 0.0  # the Hayati angle of the parallel pair is estimated
+
+
+def test_too_few_poses_is_an_error(nominal: RobotModel) -> None:
+    Q = poses(nominal, 8, 11)
+    with pytest.raises(InsufficientDataError, match="need at least 9 poses"):
+        identify(nominal, Q, measure(nominal, Q, 0.0, 12))
+
+
+def test_poses_that_do_not_move_a_joint_are_unidentifiable(nominal: RobotModel) -> None:
+    Q = poses(nominal, 50, 13)
+    Q[:, 4] = 0.3  # joint B never moves
+    with pytest.raises(UnidentifiableError, match="do not excite every parameter"):
+        identify(nominal, Q, measure(nominal, Q, 0.0, 14))
+
+
+def test_mismatched_arrays_and_half_given_holdout_are_errors(nominal: RobotModel) -> None:
+    Q = poses(nominal, 30, 15)
+    P = measure(nominal, Q, 0.0, 16)
+    with pytest.raises(InsufficientDataError, match="expected 30×3"):
+        identify(nominal, Q, P[:-1])
+    with pytest.raises(InsufficientDataError, match="measurement joints"):
+        identify(nominal, Q[:, :5], P)
+    with pytest.raises(InsufficientDataError, match="holdout: give both"):
+        identify(nominal, Q, P, holdout_Q_rad=Q)
+
+
+@pytest.mark.parametrize("suffix", [".toml", ".json"])
+def test_identified_model_is_a_robot_model_like_any_other(
+    nominal: RobotModel, tmp_path: Path, suffix: str
+) -> None:
+    truth = with_dh_errors(nominal, seed=14)
+    Q = poses(nominal, 40, 17)
+    result = identify(nominal, Q, measure(truth, Q, 0.0, 18))
+    path = tmp_path / f"identified{suffix}"
+    save_robot_model(result.model, path)
+    again = load_robot_model(path)
+    Qh = poses(nominal, 20, 19)
+    P1 = predict_smr_points(result.model, result.H_t_b, result.p_f_smr_mm, Qh)
+    P2 = predict_smr_points(again, result.H_t_b, result.p_f_smr_mm, Qh)
+    assert np.abs(P1 - P2).max() < 1e-9
+    assert np.abs(P1 - measure(truth, Qh, 0.0, 0)).max() < 1e-4
