@@ -17,6 +17,8 @@ class Health:
     framing_errors: int = 0
     checksum_errors: int = 0
     device_errors: int = 0
+    protocol_errors: int = 0  # unusable messages, and requests failed by a bad or corrupt reply
+    stale_data: int = 0  # late replies, repeated or out-of-order sequence numbers, old data
     last_error: str | None = None
     last_ok_monotonic_s: float | None = None
     extra: dict[str, object] = field(default_factory=dict)

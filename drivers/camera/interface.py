@@ -1,0 +1,35 @@
+"""What the station needs of a camera: one image with its metadata per `capture()`."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Protocol, runtime_checkable
+
+import numpy as np
+
+from drivers.health import Health
+
+
+@dataclass(frozen=True)
+class Frame:
+    """image: uint8 (H, W) grey levels; timestamp_s: host `time.time()` when the frame arrived;
+    device_time_s: the camera's or stream's own time stamp if it has one (None otherwise);
+    exposure_us: exposure in microseconds if known; sequence: strictly increasing frame number.
+    """
+
+    image: np.ndarray
+    timestamp_s: float
+    exposure_us: float | None
+    sequence: int
+    device_time_s: float | None = None
+
+
+@runtime_checkable
+class Camera(Protocol):
+    async def connect(self) -> None: ...
+
+    async def close(self) -> None: ...
+
+    async def capture(self, timeout_s: float | None = None) -> Frame: ...
+
+    def health(self) -> Health: ...

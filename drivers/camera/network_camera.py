@@ -1,0 +1,158 @@
+"""Network camera backend: captures over TCP with the documented frame protocol.
+
+This is what the daemon runs against the simulated camera (and any camera server speaking the
+protocol of docs/protocols.md). A reader task reads every response in full and hands it to the
+request with the same request_id, so a response that arrives after its request timed out is
+dropped as stale and never read as the answer to the next capture.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from drivers.base import DeviceDriver, LinkConfig
+from drivers.camera import netcam_protocol as proto
+from drivers.camera.interface import Frame
+from drivers.errors import DeviceReportedError, Disconnected, ProtocolError, StaleData
+
+
+@dataclass(frozen=True)
+class NetworkCameraConfig:
+    """host/port of the camera server; exposure_us: requested with every capture (None: the
+    camera's own); max_payload_bytes bounds one frame."""
+
+    host: str
+    port: int
+    name: str = "camera"
+    link: LinkConfig = field(default_factory=lambda: LinkConfig(timeout_s=2.0))
+    exposure_us: int | None = None
+    max_payload_bytes: int = 64 * 1024 * 1024
+
+    def __post_init__(self) -> None:
+        if not 0 < self.port < 65536:
+            raise ValueError(f"port: expected 1..65535, got {self.port!r}")
+        if self.exposure_us is not None and not 0 < self.exposure_us < 2**32:
+            raise ValueError(f"exposure_us: expected 1..2^32-1 or None, got {self.exposure_us!r}")
+
+
+Response = tuple[proto.ResponseHeader, bytes]
+
+
+class NetworkCamera(DeviceDriver):
+    """`Camera` over the network camera protocol."""
+
+    def __init__(self, config: NetworkCameraConfig) -> None:
+        super().__init__(config.name, config.link)
+        self.config = config
+        self._reader: asyncio.StreamReader | None = None
+        self._writer: asyncio.StreamWriter | None = None
+        self._read_task: asyncio.Task[None] | None = None
+        self._pending: dict[int, asyncio.Future[Response]] = {}
+        self._request_id = 0
+        self._last_sequence: int | None = None
+        self._lock = asyncio.Lock()
+
+    async def _open(self) -> None:
+        self._reader, self._writer = await asyncio.open_connection(
+            self.config.host, self.config.port
+        )
+        self._last_sequence = None
+        self._read_task = asyncio.get_running_loop().create_task(self._read_loop(self._reader))
+
+    async def _close(self) -> None:
+        task, self._read_task = self._read_task, None
+        writer, self._writer = self._writer, None
+        self._fail_pending("closed")
+        if task is not None and task is not asyncio.current_task():
+            task.cancel()
+            with contextlib.suppress(asyncio.CancelledError):
+                await task
+        if writer is not None:
+            writer.close()
+            with contextlib.suppress(OSError):
+                await writer.wait_closed()
+
+    def _on_lost(self, reason: str) -> None:
+        self._fail_pending(f"link lost: {reason}")
+
+    def _fail_pending(self, reason: str) -> None:
+        for future in self._pending.values():
+            if not future.done():
+                future.set_exception(Disconnected(self.name, reason))
+
+    async def _read_loop(self, reader: asyncio.StreamReader) -> None:
+        try:
+            while True:
+                raw = await reader.readexactly(proto.RESPONSE.size)
+                try:
+                    header = proto.decode_response_header(raw)
+                except ValueError as exc:
+                    self._health.error("framing_errors", f"response header: {exc}")
+                    self._link_lost(f"out of sync: {exc}")  # the stream cannot be re-framed
+                    return
+                if header.payload_len > self.config.max_payload_bytes:
+                    self._health.error("framing_errors", f"payload_len {header.payload_len}")
+                    self._link_lost(f"payload_len {header.payload_len} over the limit")
+                    return
+                payload = await reader.readexactly(header.payload_len)
+                future = self._pending.get(header.request_id)
+                if future is None or future.done():
+                    self._health.error("stale_data", f"response to no request {header.request_id}")
+                    continue
+                future.set_result((header, payload))
+        except (asyncio.IncompleteReadError, ConnectionError, OSError) as exc:
+            self._link_lost(f"read: {exc!r}")
+
+    async def capture(self, timeout_s: float | None = None) -> Frame:
+        """One frame; DeviceReportedError(code CAMERA_FAULT or BAD_REQUEST) if the camera fails."""
+        async with self._lock:
+            return await self._exchange("capture", self._capture_once, timeout_s)
+
+    async def _capture_once(self) -> Frame:
+        writer = self._writer
+        if writer is None:
+            raise Disconnected(self.name, "capture: not connected")
+        self._request_id = self._request_id % 0xFFFFFFFF + 1
+        request_id = self._request_id
+        future: asyncio.Future[Response] = asyncio.get_running_loop().create_future()
+        self._pending[request_id] = future
+        try:
+            try:
+                writer.write(proto.encode_request(request_id, self.config.exposure_us or 0))
+                await writer.drain()
+            except (ConnectionError, OSError) as exc:
+                raise Disconnected(self.name, f"write: {exc!r}") from exc
+            header, payload = await future
+        finally:
+            self._pending.pop(request_id, None)
+            if future.done() and not future.cancelled():
+                future.exception()  # failed while the write failed: already reported
+        return self._frame(header, payload)
+
+    def _frame(self, header: proto.ResponseHeader, payload: bytes) -> Frame:
+        if header.status != proto.Status.OK:
+            try:
+                code = proto.Status(header.status).name
+            except ValueError:
+                code = f"STATUS_{header.status}"
+            raise DeviceReportedError(self.name, code, payload.decode("utf-8", "replace"))
+        if not proto.crc_ok(header, payload):
+            self._health.error("checksum_errors", f"frame {header.sequence}: CRC32 mismatch")
+            raise ProtocolError(self.name, f"frame {header.sequence}: payload CRC32 mismatch")
+        last = self._last_sequence
+        if last is not None and header.sequence <= last:
+            raise StaleData(self.name, f"frame sequence {header.sequence} not after {last}")
+        self._last_sequence = header.sequence
+        image = np.frombuffer(payload, dtype=np.uint8).reshape(header.height, header.width)
+        return Frame(
+            image=image.copy(),
+            timestamp_s=time.time(),
+            exposure_us=float(header.exposure_us),
+            sequence=header.sequence,
+            device_time_s=header.timestamp_ns / 1e9,
+        )

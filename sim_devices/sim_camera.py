@@ -1,0 +1,159 @@
+"""Simulated camera: a TCP server on 127.0.0.1 speaking the network camera protocol.
+
+Each capture request is answered with an image from the injected `render()` (run in a worker
+thread: a renderer may take a while). Header and payload are packed here from docs/protocols.md,
+not with the driver's codec. Faults: `fail` (status CAMERA_FAULT), `silent` (no answer),
+`corrupt_crc`, `drop_connection` (close the connection on the next request).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import logging
+import struct
+import time
+import zlib
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+log = logging.getLogger(__name__)
+
+_REQUEST = struct.Struct(">4sHHII")  # magic, version, command, request_id, exposure_us
+_RESPONSE = struct.Struct(">4sHHIIQIIIHHII")
+STATUS_OK, STATUS_CAMERA_FAULT, STATUS_BAD_REQUEST = 0, 1, 2
+
+
+@dataclass
+class SimCameraFaults:
+    fail: bool = False
+    silent: bool = False
+    corrupt_crc: bool = False
+    drop_connection: bool = False
+
+
+@dataclass
+class SimCameraConfig:
+    """exposure_us: initial exposure; capture_time_s: extra delay per frame (device seconds,
+    multiplied by time_scale) on top of the render time; render_in_thread: call render() in a
+    worker thread (keeps the loop free) or on the event loop thread (when the renderer reads
+    world state that the loop changes)."""
+
+    exposure_us: int = 2000
+    capture_time_s: float = 0.0
+    time_scale: float = 1.0
+    render_in_thread: bool = True
+
+
+class SimCamera:
+    """Serve `render() -> uint8 (H, W)` frames on host:port (0 picks a free port; see `port`)."""
+
+    def __init__(
+        self,
+        render: Callable[[], np.ndarray],
+        config: SimCameraConfig | None = None,
+        host: str = "127.0.0.1",
+        port: int = 0,
+    ) -> None:
+        self.render = render
+        self.config = config or SimCameraConfig()
+        self.faults = SimCameraFaults()
+        self.host = host
+        self.port = port
+        self.exposure_us = self.config.exposure_us
+        self.sequence = 0
+        self.requests = 0
+        self._server: asyncio.Server | None = None
+        self._writers: set[asyncio.StreamWriter] = set()
+
+    async def start(self) -> None:
+        self._server = await asyncio.start_server(
+            self._on_client, self.host, self.port, reuse_address=True
+        )
+        self.port = self._server.sockets[0].getsockname()[1]
+        log.info("sim camera serving on %s:%d", self.host, self.port)
+
+    async def stop(self) -> None:
+        server, self._server = self._server, None
+        if server is None:
+            return
+        server.close()
+        for writer in list(self._writers):
+            writer.close()
+        await server.wait_closed()
+
+    async def _on_client(self, reader: asyncio.StreamReader, writer: asyncio.StreamWriter) -> None:
+        self._writers.add(writer)
+        try:
+            while True:
+                raw = await reader.readexactly(_REQUEST.size)
+                if not await self._answer(raw, writer):
+                    break
+        except (asyncio.IncompleteReadError, ConnectionError, OSError):
+            pass
+        finally:
+            self._writers.discard(writer)
+            writer.close()
+
+    async def _answer(self, raw: bytes, writer: asyncio.StreamWriter) -> bool:
+        """Answer one request; False closes the connection."""
+        self.requests += 1
+        magic, version, command, request_id, exposure_us = _REQUEST.unpack(raw)
+        if self.faults.drop_connection:
+            self.faults.drop_connection = False
+            return False
+        if self.faults.silent:
+            return True
+        if magic != b"SCRQ" or version != 1 or command != 1:
+            text = f"bad request magic={magic!r} version={version} command={command}"
+            self._send_error(writer, request_id, STATUS_BAD_REQUEST, text)
+            await writer.drain()
+            return magic == b"SCRQ"  # a wrong magic means the stream is out of step
+        if exposure_us:
+            self.exposure_us = exposure_us
+        if self.faults.fail:
+            self._send_error(writer, request_id, STATUS_CAMERA_FAULT, "sensor fault (injected)")
+            await writer.drain()
+            return True
+        delay = self.config.capture_time_s * self.config.time_scale
+        if delay > 0:
+            await asyncio.sleep(delay)
+        try:
+            if self.config.render_in_thread:
+                rendered = await asyncio.to_thread(self.render)
+            else:
+                rendered = self.render()
+            image = np.ascontiguousarray(rendered, dtype=np.uint8)
+        except Exception as exc:  # a renderer failure is a camera fault, not a server crash
+            log.exception("sim camera render failed")
+            self._send_error(writer, request_id, STATUS_CAMERA_FAULT, f"render failed: {exc}")
+            await writer.drain()
+            return True
+        if image.ndim != 2:
+            text = f"render returned shape {image.shape}, expected (H, W)"
+            self._send_error(writer, request_id, STATUS_CAMERA_FAULT, text)
+            await writer.drain()
+            return True
+        self.sequence += 1
+        payload = image.tobytes()
+        crc = zlib.crc32(payload) ^ (0xFFFF if self.faults.corrupt_crc else 0)
+        height, width = image.shape
+        header = _RESPONSE.pack(
+            b"SCFR", 1, STATUS_OK, request_id, self.sequence, time.time_ns(),
+            self.exposure_us, width, height, 1, 8, len(payload), crc,
+        )  # fmt: skip
+        writer.write(header + payload)
+        await writer.drain()
+        return True
+
+    @staticmethod
+    def _send_error(writer: asyncio.StreamWriter, request_id: int, status: int, text: str) -> None:
+        payload = text.encode()
+        header = _RESPONSE.pack(
+            b"SCFR", 1, status, request_id, 0, time.time_ns(), 0, 0, 0, 0, 0, len(payload),
+            zlib.crc32(payload),
+        )  # fmt: skip
+        with contextlib.suppress(ConnectionError, OSError):
+            writer.write(header + payload)
