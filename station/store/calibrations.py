@@ -12,12 +12,12 @@ from __future__ import annotations
 
 import hashlib
 import json
-import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from station import __version__
+from station.clock import utc_now
 from station.store.sqlite import open_store
 
 SCHEMA = """
@@ -58,12 +58,6 @@ BEGIN SELECT RAISE(ABORT, 'calibration records are immutable'); END;
 
 class CalibrationStoreError(RuntimeError):
     """A store operation that cannot be done (unknown record, robot not covered, corrupt row)."""
-
-
-def utc_now() -> str:
-    """ISO 8601 UTC timestamp with milliseconds."""
-    t = time.time()
-    return time.strftime("%Y-%m-%dT%H:%M:%S", time.gmtime(t)) + f".{int(t % 1 * 1000):03d}Z"
 
 
 @dataclass(frozen=True)

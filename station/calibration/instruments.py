@@ -1,0 +1,196 @@
+"""The instruments a calibration procedure uses, behind the driver interfaces."""
+
+from __future__ import annotations
+
+import itertools
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from drivers.arm.interface import MeasuringArm
+from drivers.camera.interface import Camera
+from drivers.errors import DeviceError
+from drivers.robot_motion.interface import RobotMotion
+from drivers.tracker.interface import LaserTracker
+from station.calibration.artefacts import KeyFrame, ProbedSphere, key_frame, probed_sphere
+from station.calibration.errors import CalibrationError
+from station.calibration.procedure import Procedure
+from station.vision.sensor import SensorModel
+from station.vision.sphere import measure_spheres
+
+ARM_POINT_TIMEOUT_S = 600.0
+KEY_POINTS = {"face": 15, "pin": 10, "keyway_left": 12, "keyway_right": 12}
+SPHERE_POINTS = 12
+
+
+@dataclass
+class Instruments:
+    """Drivers by role; cameras and motion by robot name."""
+
+    tracker: LaserTracker
+    arm: MeasuringArm
+    cameras: dict[str, Camera]
+    motion: dict[str, RobotMotion]
+    counts: dict[str, int] = field(
+        default_factory=lambda: {"tracker": 0, "arm_points": 0, "images": 0, "moves": 0}
+    )
+
+
+async def tracker_point(
+    proc: Procedure, ins: Instruments, step: str, text: str, location: list[str]
+) -> np.ndarray:
+    """Ask for the SMR at `location`, then measure it (T, mm); instrument errors are a redo."""
+    await proc.ask(step, text, {"do": "place_smr", "location": location}, "tracker")
+    try:
+        m = await ins.tracker.measure()
+    except DeviceError as exc:
+        raise CalibrationError(f"{step}: tracker: {exc}") from None
+    ins.counts["tracker"] += 1
+    proc.log("tracker", step, xyz_mm=m.xyz_mm, std_mm=m.std_mm, sequence=m.sequence)
+    return m.xyz_mm
+
+
+async def arm_points(
+    proc: Procedure, ins: Instruments, step: str, text: str, artefact: list[str], n: int
+) -> tuple[np.ndarray, float]:
+    """Prompt a probe run of n points on an artefact; returns probe centres (A) and radius."""
+    ins.arm.clear_points()
+    await proc.show(step, text, {"do": "probe", "artefact": artefact, "points": n}, "arm", n)
+    try:
+        points = await ins.arm.read_points(n, ARM_POINT_TIMEOUT_S)
+    except DeviceError as exc:
+        raise CalibrationError(f"{step}: arm: {exc}") from None
+    ins.counts["arm_points"] += len(points)
+    P = np.array([p.xyz_mm for p in points])
+    radius = points[0].radius_mm
+    proc.log("arm", step, points_mm=P, probe_radius_mm=radius)
+    return P, radius
+
+
+async def arm_sphere(
+    proc: Procedure,
+    ins: Instruments,
+    step: str,
+    what: str,
+    artefact: list[str],
+    sphere_radius_mm: float,
+    rms_limit_mm: float,
+) -> ProbedSphere:
+    """Probe a sphere and fit its centre (A), radius compensated; a bad fit is a redo."""
+
+    async def attempt() -> ProbedSphere:
+        P, r = await arm_points(
+            proc,
+            ins,
+            step,
+            f"Probe {what} with {SPHERE_POINTS} points spread over its upper half",
+            artefact,
+            SPHERE_POINTS,
+        )
+        return probed_sphere(P, r, sphere_radius_mm, name=step, rms_limit_mm=rms_limit_mm)
+
+    sphere = await proc.retry(step, attempt)
+    proc.log("result", step, centre_mm=sphere.centre_mm, rms_mm=sphere.rms_mm)
+    return sphere
+
+
+async def arm_key(
+    proc: Procedure,
+    ins: Instruments,
+    step: str,
+    owner: str,
+    robot: str,
+    max_x_uncertainty_deg: float,
+) -> KeyFrame:
+    """Probe a key interface (face, pin hole, both keyway walls) and build its frame (A)."""
+    texts = {
+        "face": "the mating face, spread around the pin hole",
+        "pin": "the pin hole wall, at several depths",
+        "keyway_left": "the keyway's left wall (looking from the pin hole), along its length",
+        "keyway_right": "the keyway's right wall, along its length",
+    }
+
+    async def attempt() -> KeyFrame:
+        runs = {}
+        for surface, n in KEY_POINTS.items():
+            runs[surface], r = await arm_points(
+                proc,
+                ins,
+                f"{step}.{surface}",
+                f"Probe the {owner} key of {robot}: {texts[surface]} ({n} points)",
+                ["key", owner, surface],
+                n,
+            )
+        return key_frame(
+            runs["face"],
+            runs["pin"],
+            runs["keyway_left"],
+            runs["keyway_right"],
+            r,
+            name=step,
+            max_x_uncertainty_deg=max_x_uncertainty_deg,
+        )
+
+    frame = await proc.retry(step, attempt)
+    proc.log(
+        "result",
+        step,
+        H_a_k=frame.H_a_k,
+        x_uncertainty_deg=frame.x_uncertainty_deg,
+        face_rms_mm=frame.face_rms_mm,
+        pin_rms_mm=frame.pin_rms_mm,
+    )
+    return frame
+
+
+async def sensor_spheres(
+    proc: Procedure,
+    ins: Instruments,
+    step: str,
+    robot: str,
+    sensor: SensorModel,
+    known: dict[str, np.ndarray],
+    radius_mm: float,
+) -> dict[str, np.ndarray]:
+    """Sphere centres (S) seen by robot's sensor, named by matching the known layout."""
+    try:
+        frame = await ins.cameras[robot].capture()
+    except DeviceError as exc:
+        raise CalibrationError(f"{step}: camera of {robot}: {exc}") from None
+    ins.counts["images"] += 1
+    results = measure_spheres(frame.image, sensor, radius_mm, len(known))
+    failed = [r.quality for r in results if not r.ok]
+    if failed:
+        q = failed[0]
+        raise CalibrationError(f"{step}: sensor of {robot}: {q.reason}: {q.detail}")
+    centres = np.array([r.centre_s_mm for r in results])
+    named = match_layout(known, centres, step)
+    proc.log(
+        "sensor",
+        step,
+        centres_s_mm=named,
+        sequence=frame.sequence,
+        residuals_mm=[r.quality.residual_rms_mm for r in results],
+    )
+    return named
+
+
+def match_layout(
+    known: dict[str, np.ndarray], found: np.ndarray, step: str, tolerance_mm: float = 0.5
+) -> dict[str, np.ndarray]:
+    """Name found points by the permutation whose pairwise distances fit the known layout."""
+    names = list(known)
+    K = np.array([known[n] for n in names])
+    dk = np.linalg.norm(K[:, None] - K[None], axis=2)
+    best, best_err = None, np.inf
+    for perm in itertools.permutations(range(len(found))):
+        F = found[list(perm)]
+        err = np.abs(np.linalg.norm(F[:, None] - F[None], axis=2) - dk).max()
+        if err < best_err:
+            best, best_err = perm, err
+    if best is None or best_err > tolerance_mm:
+        raise CalibrationError(
+            f"{step}: the measured spheres do not match the certified layout (worst distance "
+            f"error {best_err:.3f} mm, limit {tolerance_mm} mm)"
+        )
+    return {n: found[i] for n, i in zip(names, best, strict=True)}

@@ -1,0 +1,236 @@
+"""The guided procedure of method 1 (see `method1` for the mathematics).
+
+Order, per DESIGN.md 3: body fiducials with the tracker (H_w_t); then for each robot, with the
+arm at that robot's calibration site: the sensor on the bench sees the sphere plate and the arm
+probes the same spheres (H_a_s), the arm probes the sensor's key (H_k_s); the target on the bench:
+the arm probes its seated SMRs (H_a_g) and its key (H_k_g); H_g_s by interchangeability; the
+target goes onto the rod and the robot carries it through every measuring posture while the
+tracker measures its nests (H_t_g(j)); the sensor goes back on. Result: H_w_s(j) per posture.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from drivers.errors import DeviceError
+from station.calibration.artefact_config import ArtefactConfig
+from station.calibration.errors import CalibrationError
+from station.calibration.instruments import (
+    Instruments,
+    arm_key,
+    arm_sphere,
+    sensor_spheres,
+    tracker_point,
+)
+from station.calibration.method1 import (
+    posture_transform,
+    sensor_in_arm,
+    sensor_on_target,
+    target_in_arm,
+)
+from station.calibration.procedure import Procedure, jsonable
+from station.calibration.tracker_frames import RegisteredFrame, body_frame, target_frame
+from station.vision.sensor import SensorModel
+
+MOVE_TIMEOUT_S = 120.0
+
+
+@dataclass(frozen=True)
+class CellData:
+    """What the station knows of its cell: certificates, sensor models, measuring postures."""
+
+    artefacts: ArtefactConfig
+    sensors: dict[str, SensorModel]
+    postures: dict[str, list[int]]
+
+
+async def measure_body_frame(proc: Procedure, ins: Instruments, cell: CellData) -> RegisteredFrame:
+    """H_w_t from the fixture's fiducials (all re-measured when one is over its limit)."""
+    fiducials = cell.artefacts.fixture.fiducials()
+
+    async def attempt() -> RegisteredFrame:
+        measured = {}
+        for i, name in enumerate(fiducials):
+            measured[name] = await tracker_point(
+                proc,
+                ins,
+                f"fiducials.{name}",
+                f"Place the SMR in fixture fiducial nest {name}",
+                ["fiducial", str(i)],
+            )
+        return body_frame(fiducials, measured, cell.artefacts.limits.fiducial_residual_mm)
+
+    frame = await proc.retry("fiducials", attempt)
+    proc.log(
+        "result", "fiducials", H_w_t=frame.H, residuals_mm=frame.residuals_mm, rms_mm=frame.rms_mm
+    )
+    return frame
+
+
+async def target_nests_by_tracker(
+    proc: Procedure, ins: Instruments, cell: CellData, robot: str, posture: int
+) -> RegisteredFrame:
+    """H_t_g with the target carried to `posture` by `robot`."""
+    nests = cell.artefacts.target.nests()
+    step = f"{robot}.posture{posture}"
+
+    async def attempt() -> RegisteredFrame:
+        measured = {}
+        for i, name in enumerate(nests):
+            measured[name] = await tracker_point(
+                proc,
+                ins,
+                f"{step}.{name}",
+                f"Place the SMR in target nest {name} ({robot} at posture {posture})",
+                ["target_nest", str(i)],
+            )
+        return target_frame(nests, measured, cell.artefacts.limits.nest_residual_mm)
+
+    return await proc.retry(step, attempt)
+
+
+async def calibrate_robot(
+    proc: Procedure, ins: Instruments, cell: CellData, robot: str, H_w_t: np.ndarray
+) -> dict[str, Any]:
+    """Method 1 for one robot: H_g_s at the bench, then H_w_s(j) for all its postures."""
+    art, lim = cell.artefacts, cell.artefacts.limits
+    await proc.ask(
+        f"{robot}.arm",
+        f"Set the measuring arm up at the calibration site of {robot}",
+        {"do": "move_arm", "robot": robot},
+        "arm",
+    )
+    await proc.ask(
+        f"{robot}.bench",
+        f"Take the sensor off {robot} and lay it on the calibration "
+        "bench, the sphere plate in front of it",
+        {"do": "sensor_to_bench", "robot": robot},
+    )
+    plate = {f"S{i + 1}": np.array(c) for i, c in enumerate(art.sphere_plate.centers_p_mm)}
+
+    async def plate_attempt():
+        seen = await sensor_spheres(
+            proc,
+            ins,
+            f"{robot}.plate.sensor",
+            robot,
+            cell.sensors[robot],
+            plate,
+            art.sphere_plate.radius_mm,
+        )
+        probed = {}
+        for i, name in enumerate(plate):
+            s = await arm_sphere(
+                proc,
+                ins,
+                f"{robot}.plate.{name}",
+                f"plate sphere {name}",
+                ["plate_sphere", str(i)],
+                art.sphere_plate.radius_mm,
+                lim.arm_sphere_rms_mm,
+            )
+            probed[name] = s.centre_mm
+        return sensor_in_arm(
+            seen, probed, lim.sensor_sphere_registration_rms_mm, lim.min_sphere_triangle_angle_deg
+        )
+
+    s_in_a = await proc.retry(f"{robot}.plate", plate_attempt)
+    proc.log(
+        "result",
+        f"{robot}.plate",
+        H_a_s=s_in_a.H_a_s,
+        residuals_mm=s_in_a.residuals_mm,
+        triangle_angle_deg=s_in_a.triangle_angle_deg,
+    )
+    key_s = await arm_key(
+        proc, ins, f"{robot}.key_sensor", "sensor", robot, lim.key_max_x_uncertainty_deg
+    )
+    await proc.ask(
+        f"{robot}.target_bench",
+        "Lay the target on the calibration bench",
+        {"do": "target_to_bench"},
+    )
+    nests = art.target.nests()
+
+    async def nests_attempt() -> RegisteredFrame:
+        centres = {}
+        for j, name in enumerate(nests):
+            s = await arm_sphere(
+                proc,
+                ins,
+                f"{robot}.target_arm.{name}",
+                f"the SMR seated in target nest {name}",
+                ["target_smr", str(j)],
+                art.target.smr_radius_mm,
+                lim.arm_sphere_rms_mm,
+            )
+            centres[name] = s.centre_mm
+        return target_in_arm(nests, centres, lim.nest_residual_mm)
+
+    g_in_a = await proc.retry(f"{robot}.target_arm", nests_attempt)
+    key_g = await arm_key(
+        proc, ins, f"{robot}.key_target", "target", robot, lim.key_max_x_uncertainty_deg
+    )
+    chain = sensor_on_target(s_in_a.H_a_s, key_s.H_a_k, g_in_a.H, key_g.H_a_k)
+    proc.log("result", f"{robot}.chain", H_k_s=chain.H_k_s, H_k_g=chain.H_k_g, H_g_s=chain.H_g_s)
+
+    await proc.ask(
+        f"{robot}.mount_target",
+        f"Mount the target on the rod of {robot}",
+        {"do": "mount", "robot": robot, "tool": "target"},
+    )
+    postures: dict[str, Any] = {}
+    for posture in cell.postures[robot]:
+        try:
+            await ins.motion[robot].move_to(posture, MOVE_TIMEOUT_S)
+        except DeviceError as exc:
+            raise CalibrationError(f"{robot}: move to posture {posture}: {exc}") from None
+        ins.counts["moves"] += 1
+        frame = await target_nests_by_tracker(proc, ins, cell, robot, posture)
+        H_w_s = posture_transform(H_w_t, frame.H, chain.H_g_s)
+        postures[str(posture)] = {
+            "H_t_g": frame.H,
+            "H_w_s": H_w_s,
+            "nest_residuals_mm": frame.residuals_mm,
+        }
+        proc.log("result", f"{robot}.posture{posture}", H_w_s=H_w_s, rms_mm=frame.rms_mm)
+    await proc.ask(
+        f"{robot}.mount_sensor",
+        f"Mount the sensor back on the rod of {robot}",
+        {"do": "mount", "robot": robot, "tool": "sensor"},
+    )
+    return jsonable(
+        {
+            "H_a_s": s_in_a.H_a_s,
+            "plate_residuals_mm": s_in_a.residuals_mm,
+            "H_a_k_sensor": key_s.H_a_k,
+            "H_a_g": g_in_a.H,
+            "H_a_k_target": key_g.H_a_k,
+            "H_k_s": chain.H_k_s,
+            "H_k_g": chain.H_k_g,
+            "H_g_s": chain.H_g_s,
+            "postures": postures,
+        }
+    )
+
+
+async def calibrate_method1(
+    proc: Procedure, ins: Instruments, cell: CellData, robots: list[str]
+) -> dict[str, Any]:
+    """Run method 1 for `robots`; returns the complete record (not yet stored)."""
+    unknown = [r for r in robots if r not in cell.postures]
+    if unknown:
+        raise CalibrationError(f"calibrate: unknown robot(s) {unknown}")
+    body = await measure_body_frame(proc, ins, cell)
+    per_robot = {r: await calibrate_robot(proc, ins, cell, r, body.H) for r in robots}
+    return {
+        "method": "posture",
+        "H_w_t": jsonable(body.H),
+        "fiducial_residuals_mm": body.residuals_mm,
+        "robots": per_robot,
+        "workload": dict(ins.counts),
+        "events": proc.events,
+    }

@@ -1,0 +1,172 @@
+"""Guided calibration procedures: operator prompts, validated steps, redo with the reason.
+
+A procedure is a coroutine that asks the operator for actions (`Procedure.ask`), reads the
+instruments, validates what it got and proceeds. A step whose validation fails is asked again
+with the reason (`Procedure.retry`), up to a limit. Prompts are plain data (`Prompt.to_dict`)
+so the daemon publishes them over Zenoh; an operator — a person at `stationctl calibrate`, or
+the sim operator — answers with an acknowledgement. Cancelling the task aborts the procedure;
+nothing is stored until the whole procedure has succeeded (the caller stores the record).
+
+Every prompt, acknowledgement and raw instrument reading is appended to `Procedure.events`,
+which becomes part of the calibration record.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Awaitable, Callable
+from dataclasses import asdict, dataclass, field
+from typing import Any, Literal, Protocol, TypeVar
+
+import numpy as np
+
+from station.calibration.errors import CalibrationError
+from station.clock import utc_now
+
+T = TypeVar("T")
+Expects = Literal["ack", "points"]
+
+
+@dataclass(frozen=True)
+class Prompt:
+    """What the operator is asked to do now.
+
+    `action` is machine-readable (`{"do": "place_smr", "location": ["fiducial", "2"]}`) so a
+    sim operator can act on it; `text` is for a person. `expects`: "ack" — the operator confirms
+    when done; "points" — the arm's probe points are the answer (no ack needed).
+    """
+
+    run_id: str
+    seq: int
+    step: str
+    text: str
+    action: dict[str, Any]
+    instrument: str | None = None
+    expects: Expects = "ack"
+    points: int | None = None
+    attempt: int = 1
+    redo_reason: str | None = None
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+class Operator(Protocol):
+    """Where prompts go and acknowledgements come from."""
+
+    async def show(self, prompt: Prompt) -> None:
+        """Present the prompt (publish it); returns at once."""
+        ...
+
+    async def wait_ack(self, prompt: Prompt, timeout_s: float) -> dict[str, Any]:
+        """The operator's acknowledgement of this prompt (raises TimeoutError)."""
+        ...
+
+
+class StepFailed(CalibrationError):
+    """A step still failed validation after the allowed attempts."""
+
+
+def jsonable(value: Any) -> Any:
+    """numpy arrays and scalars to lists and floats, recursively (for records and payloads)."""
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, dict):
+        return {str(k): jsonable(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [jsonable(v) for v in value]
+    return value
+
+
+@dataclass
+class Procedure:
+    """One run of a guided procedure: the prompt sequence, retries and the event log."""
+
+    run_id: str
+    operator: Operator
+    max_attempts: int = 3
+    ack_timeout_s: float = 900.0
+    on_progress: Callable[[dict[str, Any]], None] | None = None
+    events: list[dict[str, Any]] = field(default_factory=list)
+    _seq: int = 0
+    _attempt: int = 1
+    _reason: str | None = None
+
+    def log(self, kind: str, step: str, **data: Any) -> None:
+        """Append an event (prompt, ack, raw measurement, result) to the record."""
+        event = {"t": utc_now(), "kind": kind, "step": step, **jsonable(data)}
+        self.events.append(event)
+        if self.on_progress is not None:
+            self.on_progress(event)
+
+    def prompt(
+        self,
+        step: str,
+        text: str,
+        action: dict[str, Any],
+        instrument: str | None = None,
+        expects: Expects = "ack",
+        points: int | None = None,
+    ) -> Prompt:
+        self._seq += 1
+        return Prompt(
+            self.run_id,
+            self._seq,
+            step,
+            text,
+            action,
+            instrument,
+            expects,
+            points,
+            self._attempt,
+            self._reason,
+        )
+
+    async def ask(
+        self, step: str, text: str, action: dict[str, Any], instrument: str | None = None
+    ) -> dict[str, Any]:
+        """Prompt the operator and wait for the acknowledgement."""
+        p = self.prompt(step, text, action, instrument)
+        self.log("prompt", step, prompt=p.to_dict())
+        await self.operator.show(p)
+        try:
+            ack = await self.operator.wait_ack(p, self.ack_timeout_s)
+        except TimeoutError:
+            raise StepFailed(
+                f"{step}: no acknowledgement within {self.ack_timeout_s:g} s"
+            ) from None
+        self.log("ack", step, seq=p.seq, ack=ack)
+        return ack
+
+    async def show(
+        self, step: str, text: str, action: dict[str, Any], instrument: str, points: int
+    ) -> Prompt:
+        """Prompt for instrument data (probe points): no acknowledgement is awaited."""
+        p = self.prompt(step, text, action, instrument, expects="points", points=points)
+        self.log("prompt", step, prompt=p.to_dict())
+        await self.operator.show(p)
+        return p
+
+    async def retry(self, step: str, attempt: Callable[[], Awaitable[T]]) -> T:
+        """Run `attempt` until it passes validation (no CalibrationError), at most max_attempts.
+
+        Prompts issued inside carry the attempt number and the reason the last one failed.
+        """
+        self._attempt, self._reason = 1, None
+        try:
+            while True:
+                try:
+                    return await attempt()
+                except StepFailed:
+                    raise
+                except CalibrationError as exc:
+                    self.log("rejected", step, attempt=self._attempt, reason=str(exc))
+                    if self._attempt >= self.max_attempts:
+                        raise StepFailed(
+                            f"{step}: failed {self._attempt} times, last: {exc}"
+                        ) from None
+                    self._attempt += 1
+                    self._reason = str(exc)
+        finally:
+            self._attempt, self._reason = 1, None
