@@ -1,0 +1,1 @@
+"""The station's sequencer: state machine, measurement cycle, calibration runs."""

@@ -1,0 +1,78 @@
+"""The sequencer's states and the transitions between them: one table (bluesky style).
+
+Every transition is checked against `TRANSITIONS` and logged; a command that is not allowed in
+the current state is refused with the state named, never carried out.
+"""
+
+from __future__ import annotations
+
+import logging
+from enum import StrEnum
+
+log = logging.getLogger(__name__)
+
+
+class State(StrEnum):
+    IDLE = "idle"
+    WAITING_FOR_BODY = "waiting_for_body"
+    MEASURING = "measuring"
+    CALIBRATING = "calibrating"
+    ABORTING = "aborting"
+    FAULT = "fault"
+    STOPPING = "stopping"
+
+
+TRANSITIONS: dict[State, frozenset[State]] = {
+    State.IDLE: frozenset({State.WAITING_FOR_BODY, State.CALIBRATING, State.FAULT, State.STOPPING}),
+    State.WAITING_FOR_BODY: frozenset(
+        {State.MEASURING, State.ABORTING, State.FAULT, State.STOPPING}
+    ),
+    State.MEASURING: frozenset({State.IDLE, State.ABORTING, State.FAULT, State.STOPPING}),
+    State.CALIBRATING: frozenset({State.IDLE, State.ABORTING, State.FAULT, State.STOPPING}),
+    State.ABORTING: frozenset({State.IDLE, State.FAULT, State.STOPPING}),
+    State.FAULT: frozenset({State.IDLE, State.STOPPING}),
+    State.STOPPING: frozenset(),
+}
+
+# Commands and the states in which they are accepted ("status" always is).
+COMMANDS: dict[str, frozenset[State]] = {
+    "measure": frozenset({State.IDLE}),
+    "calibrate": frozenset({State.IDLE}),
+    "abort": frozenset({State.WAITING_FOR_BODY, State.MEASURING, State.CALIBRATING}),
+    "ack": frozenset({State.CALIBRATING}),
+    "reset": frozenset({State.FAULT}),
+    "status": frozenset(State),
+}
+
+
+class IllegalTransition(RuntimeError):
+    """A transition the table does not allow (a bug in the sequencer, not an operator error)."""
+
+
+class CommandRefused(ValueError):
+    """A command not allowed in the current state; the message names both."""
+
+
+class StateMachine:
+    """The current state, with checked and logged transitions."""
+
+    def __init__(self) -> None:
+        self.state = State.IDLE
+        self.reason = ""
+
+    def to(self, new: State, reason: str = "") -> None:
+        if new not in TRANSITIONS[self.state]:
+            raise IllegalTransition(f"{self.state} -> {new} is not in the transition table")
+        log.info("state %s -> %s%s", self.state, new, f" ({reason})" if reason else "")
+        self.state, self.reason = new, reason
+
+    def check(self, command: str) -> None:
+        """Raise CommandRefused unless `command` is accepted now."""
+        allowed = COMMANDS.get(command)
+        if allowed is None:
+            raise CommandRefused(f"unknown command {command!r} (known: {', '.join(COMMANDS)})")
+        if self.state not in allowed:
+            raise CommandRefused(
+                f"{command} is not accepted in state {self.state} (accepted in: "
+                f"{', '.join(sorted(allowed))})"
+            )
