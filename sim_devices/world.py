@@ -97,6 +97,8 @@ class World:
                 q_link_rad=q0.copy(),
                 q_reported_rad=q0.copy(),
             )
+        for name in self.robots:  # cameras render in worker threads: no lazy creation there
+            self._rng(f"camera-{name}")
         self.H_w_t = config.tracker.H_w_t.H
         self.H_k_g = config.target.H_k_g.H
         self.smr_at: tuple[str, ...] | None = None
@@ -144,16 +146,27 @@ class World:
         """Move to commanded controller joints; returns the joints the encoders report (ctrl, rad).
 
         The robot stops at the command plus repeatability noise: a part the encoders see and
-        report, and a hidden part (backlash) they do not.
+        report, and a hidden part (backlash) they do not (see `robot_at`).
         """
         r = self.robot(name)
-        q_cmd = r.truth.nominal.joints_from_controller(np.asarray(q_ctrl_cmd_rad, float))
-        rng = self._rng(f"robot-{name}")
-        seen = rng.normal(0, np.radians(r.config.encoder_sigma_deg), len(q_cmd))
-        hidden = rng.normal(0, np.radians(r.config.hidden_sigma_deg), len(q_cmd))
-        r.q_reported_rad = q_cmd + seen
-        r.q_link_rad = q_cmd + seen + hidden
-        return r.truth.nominal.joints_to_controller(r.q_reported_rad)
+        seen = self._rng(f"robot-{name}").normal(0, np.radians(r.config.encoder_sigma_deg), 6)
+        q_reported = r.truth.nominal.joints_from_controller(np.asarray(q_ctrl_cmd_rad, float))
+        return self.robot_at(name, r.truth.nominal.joints_to_controller(q_reported + seen))
+
+    def robot_at(self, name: str, q_ctrl_reported_rad: np.ndarray) -> np.ndarray:
+        """The robot came to rest where its encoders read `q_ctrl_reported_rad` (ctrl, rad).
+
+        Adds the hidden part of the repeatability (what the encoders do not see); returns the
+        reported joints unchanged. The sim robot controller calls this on arrival.
+        """
+        r = self.robot(name)
+        q = r.truth.nominal.joints_from_controller(np.asarray(q_ctrl_reported_rad, float))
+        hidden = self._rng(f"robot-hidden-{name}").normal(
+            0, np.radians(r.config.hidden_sigma_deg), len(q)
+        )
+        r.q_reported_rad = q
+        r.q_link_rad = q + hidden
+        return r.truth.nominal.joints_to_controller(q)
 
     def H_w_f(self, name: str) -> np.ndarray:
         """True flange pose of robot `name` in W."""

@@ -1,0 +1,97 @@
+"""Method 1 on the simulated cell, through the real drivers and sim devices.
+
+Accuracy bound (derived, per posture, evaluated at the feature point 200 mm in front of the
+sensor, ~250 mm along the key axis and ~60 mm off it):
+- each key frame's rotation about its z axis is known to ~0.025° (30 mm keyway, arm σ 0.0125 mm,
+  24 wall points); the two keys' errors act about the key axis, so their lever is the ~60 mm
+  offset of the feature point from it: ~0.035 mm together;
+- the key faces' tilt (45 mm face, 15 points) ~0.005° at 250 mm: ~0.02 mm;
+- the target frame from four nests 110-140 mm apart, tracker σ 0.02-0.03 mm: ~0.03 mm;
+- hidden robot repeatability and re-mount repeatability: ~0.02 mm.
+Root-sum-square ≈ 0.055 mm (1σ); the test allows 0.15 mm (about 3σ) at every posture.
+"""
+
+from __future__ import annotations
+
+import asyncio
+
+import numpy as np
+import pytest
+
+from sim_devices.cell import SimCell
+from station.calibration.artefact_config import load_artefacts
+from station.calibration.errors import CalibrationError
+from station.calibration.method1_procedure import CellData, calibrate_method1
+from station.calibration.procedure import Procedure, StepFailed
+from station.geometry import transform_points
+from station.vision.sensor import load_sensor_model
+from tests.hil.conftest import WORLD, CellOperator, close_instruments, connect_instruments
+
+CONFIG = WORLD.parents[1]
+ROBOT = "r3"
+POSTURES = [1, 9, 17]
+
+
+def cell_data(robots: list[str], postures: list[int]) -> CellData:
+    return CellData(
+        artefacts=load_artefacts(CONFIG / "artefacts.toml"),
+        sensors={r: load_sensor_model(CONFIG / "sensors" / "line_cross_v1.toml") for r in robots},
+        postures={r: postures for r in robots},
+    )
+
+
+def test_method1_recovers_the_true_sensor_pose_of_every_posture(tmp_path):
+    asyncio.run(asyncio.wait_for(_method1_accuracy(tmp_path), 240))
+
+
+async def _method1_accuracy(tmp_path):
+    cell = SimCell(WORLD, tmp_path / "run", time_scale=0.002)
+    await cell.start()
+    ins = await connect_instruments(cell, [ROBOT])
+    try:
+        operator = CellOperator(cell)
+        proc = Procedure("test-m1", operator)
+        record = await calibrate_method1(proc, ins, cell_data([ROBOT], POSTURES), [ROBOT])
+        p_s = np.array([0.0, 0.0, 200.0])  # the feature point: on the optical axis
+        errors = []
+        for posture in POSTURES:
+            await ins.motion[ROBOT].move_to(posture, 30.0)
+            H_cal = np.array(record["robots"][ROBOT]["postures"][str(posture)]["H_w_s"])
+            H_true = cell.world.H_w_s(ROBOT)
+            errors.append(
+                np.linalg.norm(transform_points(H_cal, p_s) - transform_points(H_true, p_s))
+            )
+        print("method1 posture errors at the feature point (mm):", np.round(errors, 4))
+        assert max(errors) < 0.15, errors
+        assert record["workload"]["tracker"] == 6 + 4 * len(POSTURES)
+        assert any(p.action["do"] == "place_smr" for p in operator.prompts)
+    finally:
+        await close_instruments(ins)
+        await cell.stop()
+
+
+def test_a_beam_break_is_a_redo_and_three_make_the_step_fail(tmp_path):
+    asyncio.run(asyncio.wait_for(_beam_break(tmp_path), 120))
+
+
+async def _beam_break(tmp_path):
+    cell = SimCell(WORLD, tmp_path / "run", time_scale=0.002)
+    await cell.start()
+    ins = await connect_instruments(cell, [ROBOT])
+    try:
+        cell.tracker.faults.beam_broken = True
+        proc = Procedure("test-beam", CellOperator(cell))
+        with pytest.raises(StepFailed, match=r"fiducials: failed 3 times, last: .*BEAM"):
+            await calibrate_method1(proc, ins, cell_data([ROBOT], POSTURES), [ROBOT])
+        rejected = [e for e in proc.events if e["kind"] == "rejected"]
+        assert len(rejected) == 3
+    finally:
+        await close_instruments(ins)
+        await cell.stop()
+
+
+def test_unknown_robot_is_refused_before_any_prompt():
+    proc = Procedure("x", CellOperator(None))  # type: ignore[arg-type]
+    with pytest.raises(CalibrationError, match=r"unknown robot\(s\) \['r9'\]"):
+        asyncio.run(calibrate_method1(proc, None, cell_data(["r1"], [1]), ["r9"]))  # type: ignore[arg-type]
+    assert proc.events == []
