@@ -1,0 +1,7 @@
+"""Line PLC handshake over Modbus TCP."""
+
+from drivers.plc.client import ModbusLinePlc, PlcConfig
+from drivers.plc.interface import LinePlc
+from drivers.plc.registers import LineStatus, Result, StationState
+
+__all__ = ["LinePlc", "LineStatus", "ModbusLinePlc", "PlcConfig", "Result", "StationState"]

@@ -1,0 +1,29 @@
+"""What the station needs of the line PLC, independent of the transport."""
+
+from __future__ import annotations
+
+from typing import Protocol, runtime_checkable
+
+from drivers.health import Health
+from drivers.plc.registers import LineStatus, StationState
+
+
+@runtime_checkable
+class LinePlc(Protocol):
+    """Body handshake: the PLC presents and clamps a body, the station measures and reports."""
+
+    async def connect(self) -> None: ...
+
+    async def close(self) -> None: ...
+
+    async def read_line(self) -> LineStatus: ...
+
+    async def set_state(self, state: StationState) -> None: ...
+
+    async def wait_for_body(self, timeout_s: float) -> LineStatus: ...
+
+    async def report_result(self, body_seq: int, ok: bool) -> None: ...
+
+    async def wait_released(self, body_seq: int, timeout_s: float) -> LineStatus: ...
+
+    def health(self) -> Health: ...

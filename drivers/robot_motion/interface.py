@@ -1,0 +1,31 @@
+"""What the station needs of a robot's motion interface, independent of the transport."""
+
+from __future__ import annotations
+
+from typing import Protocol, runtime_checkable
+
+from drivers.health import Health
+from drivers.robot_motion.registers import RobotStatus
+
+
+@runtime_checkable
+class RobotMotion(Protocol):
+    """Posture-numbered moves: the programs live on the robot controller."""
+
+    async def connect(self) -> None: ...
+
+    async def close(self) -> None: ...
+
+    async def read_status(self) -> RobotStatus: ...
+
+    async def start_move(self, posture: int) -> RobotStatus:
+        """Command a move; returns the first status that acknowledges the command."""
+        ...
+
+    async def wait_in_position(self, posture: int, timeout_s: float) -> RobotStatus: ...
+
+    async def move_to(self, posture: int, timeout_s: float) -> RobotStatus: ...
+
+    async def reset_alarm(self) -> RobotStatus: ...
+
+    def health(self) -> Health: ...
