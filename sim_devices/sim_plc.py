@@ -4,7 +4,7 @@ Cycle per body: when the station is READY and a body is left, the PLC loads it (
 BODY_ID, present + id valid), clamps it after `clamp_s`, waits for the station's DONE with a
 result for that BODY_SEQ, unclamps (`unclamp_s`), releases it (`transfer_s`) and waits for READY
 again. Times are multiplied by `time_scale`. `on_body` tells the world each step
-(loaded/clamped/result/released). Register map: docs/protocols-can-modbus.md.
+(loaded/clamped/result/released). Register map: docs/protocols.md.
 """
 
 from __future__ import annotations
@@ -25,7 +25,7 @@ from sim_devices.modbus_sim import ModbusSimServer
 
 log = logging.getLogger(__name__)
 
-# Register map of docs/protocols-can-modbus.md, written out here on purpose: the sim is a
+# Register map of docs/protocols.md, written out here on purpose: the sim is a
 # second implementation of the documented protocol and does not import the driver's codec.
 _PLC_ADDRESS, _PLC_COUNT = 0, 13  # heartbeat, flags, body seq, fault, 9 registers of VIN
 _STATION_ADDRESS, _STATION_COUNT = 20, 4  # heartbeat, state, result, result seq

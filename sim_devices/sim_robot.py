@@ -7,7 +7,7 @@ ends at the taught joints plus Gaussian repeatability noise. The joints it reach
 encoders report on CAN; `on_motion` tells the world model the joint vector at every start,
 arrival and stop (the part of repeatability that encoders do not see is the world's business).
 
-Wire formats: docs/protocols-can-modbus.md (the drivers implement the same pages in
+Wire formats: docs/protocols.md (the drivers implement the same pages in
 `drivers.robot_motion.registers` and `drivers.can_joints.codec`; the sim does not import them).
 """
 
@@ -35,7 +35,7 @@ log = logging.getLogger(__name__)
 
 N_AXES = 6
 
-# Wire constants of docs/protocols-can-modbus.md, written out here on purpose: the sim is a
+# Wire constants of docs/protocols.md, written out here on purpose: the sim is a
 # second implementation of the documented protocol, so it does not import the drivers' codecs.
 # CAN (CANopen, little-endian): TPDO1 0x180+node = INT32 position, UINT16 statusword,
 # UINT8 cycle, INT8 mode display; heartbeat 0x700+node = NMT state; EMCY 0x080+node.

@@ -5,7 +5,7 @@ greeting `< hi >`, `< open <channel> >` -> `< ok >`, `< rawmode >` -> `< ok >` (
 write, nothing else before raw mode is acknowledged), then frames `< frame <id> <sec>.<usec>
 <data> >` to the client and `< send <id> <dlc> <b0> ... >` from it. A frame sent by one client
 reaches every other raw-mode client of the channel and the `on_frame` callback, as on a bus.
-docs/protocols-can-modbus.md has the byte-level description.
+docs/protocols.md has the byte-level description.
 """
 
 from __future__ import annotations

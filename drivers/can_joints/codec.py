@@ -11,7 +11,7 @@ Frames (standard 11-bit identifiers, all multi-byte fields little-endian as in C
 - EMCY, COB-ID 0x080 + node, DLC 8: bytes 0-1 error code (UINT16), byte 2 error register,
   bytes 3-7 manufacturer specific. Error code 0x0000 means "error reset / no error".
 
-docs/protocols-can-modbus.md holds the same layout with worked byte examples.
+docs/protocols.md holds the same layout with worked byte examples.
 """
 
 from __future__ import annotations

@@ -67,7 +67,7 @@ def test_command_sequence_skips_zero():
 def test_vin_packs_high_byte_first():
     registers = vin_to_registers(VIN)
     expected = [0x5756, 0x575A, 0x5A5A, 0x314B, 0x5A41, 0x5730, 0x3030, 0x3030, 0x3100]
-    assert registers == expected  # the example in docs/protocols-can-modbus.md
+    assert registers == expected  # the example in docs/protocols.md
     assert registers_to_vin(registers) == VIN
 
 
