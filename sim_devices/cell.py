@@ -30,7 +30,7 @@ PROBE_NAME = "BALL6"
 
 def vin(n: int) -> str:
     """The n-th body id of the simulated line: a valid 17-character VIN."""
-    return f"WSM{n:014d}".replace("I", "1").replace("O", "0").replace("Q", "0")
+    return f"WSM{n:014d}"
 
 
 @dataclass

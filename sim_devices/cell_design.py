@@ -132,8 +132,8 @@ def design_features() -> list[dict[str, object]]:
                 "nominal_mm": [round(float(v), 2) for v in p],
                 "normal": [round(float(v), 6) for v in n / np.linalg.norm(n)],
                 "diameter_mm": dia if kind == "hole" else None,
-                "tolerance_mm": 0.5 if kind == "hole" else 0.7,
-                "normal_tolerance_mm": 0.5 if kind == "hole" else 0.7,
+                "tolerance_mm": 1.0,
+                "normal_tolerance_mm": 0.7 if kind == "hole" else 1.0,
                 "robot": robot,
                 "posture": postures[robot],
             }

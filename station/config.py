@@ -60,7 +60,8 @@ def dotted_path(loc: tuple[int | str, ...]) -> str:
     return out or "(top level)"
 
 
-def _describe(error: dict[str, Any]) -> str:
+def describe_error(error: dict[str, Any]) -> str:
+    """What one pydantic error says, in the project's words ("expected a number, got ...")."""
     kind = error["type"]
     got = error.get("input")
     if kind == "missing":
@@ -76,7 +77,7 @@ def _describe(error: dict[str, Any]) -> str:
 
 def format_validation_error(source: str, exc: ValidationError) -> list[str]:
     """One line `SOURCE: path: problem` per pydantic error."""
-    return [f"{source}: {dotted_path(e['loc'])}: {_describe(e)}" for e in exc.errors()]
+    return [f"{source}: {dotted_path(e['loc'])}: {describe_error(e)}" for e in exc.errors()]
 
 
 def read_toml(path: Path) -> dict[str, Any]:
@@ -112,6 +113,35 @@ class StationSection(StrictModel):
     state_dir: str = Field(description="folder of the SQLite stores, relative to the config file")
 
 
+class DeviceEntry(StrictModel):
+    """Where a device is: `endpoint` names an entry of the sim endpoints file (dotted, e.g.
+    "robots.r1.motion"), or the transport fields are given directly (a real device).
+
+    Serial devices: `url` (a tty such as /dev/laser-tracker, or socket://host:port). TCP devices
+    (Modbus, network camera): `host`, `port`. CAN: `interface` (socketcan, pcan, kvaser,
+    socketcand, virtual), `channel`, and for socketcand `host`/`port`. OpenCV camera: `source`
+    (device index, file, or GStreamer/URL string).
+    """
+
+    endpoint: str | None = None
+    url: str | None = None
+    host: str | None = None
+    port: int | None = Field(default=None, ge=1, le=65535)
+    interface: str | None = None
+    channel: str | None = None
+    source: str | None = None
+    timeout_s: float = Field(default=2.0, gt=0)
+
+
+class RobotDevices(StrictModel):
+    """A robot's devices: motion (Modbus TCP), joint readout (CAN), sensor camera."""
+
+    motion: DeviceEntry
+    joints: DeviceEntry
+    camera: DeviceEntry
+    counts_per_deg: tuple[float, float, float, float, float, float] = (1000.0,) * 6
+
+
 class RobotEntry(StrictModel):
     """One robot of the cell: its kinematic model and its sensor, as files next to this config."""
 
@@ -119,6 +149,35 @@ class RobotEntry(StrictModel):
     model_file: str
     sensor_file: str
     calibration_method: Literal["posture", "kinematic", "kinematic_compensated"] = "posture"
+    devices: RobotDevices | None = None
+
+
+class StationDevices(StrictModel):
+    """The cell's shared devices; `endpoints_file` (relative to this config) is read when an
+    entry names an `endpoint` (the simulated cell writes it, see `station-sim`)."""
+
+    endpoints_file: str | None = None
+    tracker: DeviceEntry
+    arm: DeviceEntry
+    plc: DeviceEntry
+
+
+class ZenohSection(StrictModel):
+    """The daemon's Zenoh session: a config file (relative to this file) and/or endpoints."""
+
+    config_file: str | None = None
+    connect: list[str] = Field(default_factory=list)
+
+
+class CycleSection(StrictModel):
+    """Measurement cycle timing and fault handling (s)."""
+
+    body_timeout_s: float = Field(default=600.0, gt=0)
+    move_timeout_s: float = Field(default=60.0, gt=0)
+    settle_s: float = Field(default=0.0, ge=0)
+    joints_max_age_s: float = Field(default=0.1, gt=0)
+    capture_timeout_s: float = Field(default=5.0, gt=0)
+    retries: int = Field(default=2, ge=0, le=10)
 
 
 class StationConfig(StrictModel):
@@ -129,6 +188,9 @@ class StationConfig(StrictModel):
     robots: list[RobotEntry] = Field(min_length=1)
     features_file: str
     artefacts_file: str
+    devices: StationDevices | None = None
+    zenoh: ZenohSection = ZenohSection()
+    cycle: CycleSection = CycleSection()
 
     @field_validator("robots")
     @classmethod

@@ -1,0 +1,197 @@
+"""`station-sim --config config/sim/world.toml`: the whole simulated cell in one process.
+
+Starts every sim device (see `sim_devices.cell`), writes the endpoints JSON the daemon's sim
+config reads (path printed; `--endpoints PATH`), and runs the sim operator: it follows the
+daemon's operator prompts on `station/<id>/prompt`, acts in the world and acknowledges on
+`station/<id>/cmd/ack`. Fault injection: the queryable `sim/<id>/control` takes
+`{"device": "tracker", "fault": "beam_broken", "on": true}` (devices: tracker, arm, camera.<robot>,
+robot.<robot>, plc; faults as the sim devices name them, see docs/protocols.md). Stops cleanly on
+SIGINT/SIGTERM.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import json
+import logging
+import signal
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import zenoh
+
+from sim_devices.cell import SimCell, vin
+from sim_devices.world_config import load_world_config
+from station.config import ConfigError, load_station_config
+from station.zenoh_session import DEFAULT_ROUTER, open_session
+
+log = logging.getLogger("station-sim")
+
+
+class SimOperator:
+    """Answers the daemon's prompts by acting in the simulated world."""
+
+    def __init__(
+        self,
+        cell: SimCell,
+        session: zenoh.Session,
+        station_id: str,
+        loop: asyncio.AbstractEventLoop,
+    ) -> None:
+        self.cell, self.session, self.loop = cell, session, loop
+        self.prefix = f"station/{station_id}"
+        self.handled = 0
+        self._queue: asyncio.Queue[dict[str, Any]] = asyncio.Queue()
+        self._sub = session.declare_subscriber(f"{self.prefix}/prompt", self._on_prompt)
+        self._task = loop.create_task(self._run())
+
+    def _on_prompt(self, sample: zenoh.Sample) -> None:
+        try:
+            prompt = json.loads(sample.payload.to_string())
+        except (ValueError, UnicodeDecodeError):
+            log.warning("sim operator: unreadable prompt")
+            return
+        self.loop.call_soon_threadsafe(self._queue.put_nowait, prompt)
+
+    async def _run(self) -> None:
+        while True:
+            prompt = await self._queue.get()
+            try:
+                await self.cell.act(prompt["action"])
+            except Exception as exc:  # a bad action is the daemon's bug: log, do not ack
+                log.error("sim operator cannot do %s: %s", prompt.get("action"), exc)
+                continue
+            self.handled += 1
+            if prompt.get("expects") == "ack":
+                payload = json.dumps(
+                    {"run_id": prompt["run_id"], "seq": prompt["seq"], "note": "sim operator"}
+                )
+                await asyncio.to_thread(self._ack, payload)
+
+    def _ack(self, payload: str) -> None:
+        for reply in self.session.get(f"{self.prefix}/cmd/ack", payload=payload, timeout=10.0):
+            if reply.ok is None:
+                log.warning("sim operator: ack failed: %s", reply.err.payload.to_string())
+
+    def close(self) -> None:
+        self._task.cancel()
+        self._sub.undeclare()
+
+
+def fault_target(cell: SimCell, device: str) -> Any:
+    """The `faults` switchboard of a sim device by name."""
+    kind, _, robot = device.partition(".")
+    if kind == "tracker":
+        return cell.tracker.faults
+    if kind == "arm":
+        return cell.arm.faults
+    if kind == "camera":
+        return cell.cameras[robot].faults
+    raise KeyError(device)
+
+
+def apply_control(cell: SimCell, request: dict[str, Any]) -> dict[str, Any]:
+    """One fault switch: `{"device", "fault", "on"}` (or robot/plc actions); returns the reply."""
+    device, fault, on = request.get("device"), request.get("fault"), request.get("on", True)
+    kind, _, robot = str(device).partition(".")
+    if kind == "robot" and robot in cell.robots:
+        ctrl = cell.robots[robot]
+        if fault == "can_silent":
+            ctrl.set_can_silent(bool(on))
+        elif fault == "modbus_silent":
+            ctrl.modbus.set_silent(bool(on))
+        elif fault == "modbus_drop":
+            ctrl.modbus.drop_connections()
+        elif fault == "alarm":
+            ctrl.inject_alarm(int(on))
+        else:
+            raise KeyError(f"{device}.{fault}")
+    elif kind == "plc":
+        if fault == "fault_code":
+            cell.plc.inject_fault(int(on))
+        elif fault == "modbus_drop":
+            cell.plc.modbus.drop_connections()
+        else:
+            raise KeyError(f"{device}.{fault}")
+    else:
+        faults = fault_target(cell, str(device))
+        if not hasattr(faults, str(fault)):
+            raise KeyError(f"{device}.{fault}")
+        setattr(faults, str(fault), on)
+    return {"ok": True, "device": device, "fault": fault, "on": on}
+
+
+async def run(args: argparse.Namespace) -> int:
+    world_file = Path(args.config).resolve()
+    world = load_world_config(world_file)
+    station = load_station_config(world_file.parent / world.station_config)
+    endpoints = (
+        Path(args.endpoints)
+        if args.endpoints
+        else (world_file.parent / world.station_config).parent / station.devices.endpoints_file
+    )
+    bodies = [vin(i) for i in range(1, args.bodies + 1)]
+    cell = SimCell(world_file, endpoints.parent / "sim-run", args.time_scale, bodies)
+    await cell.start()
+    endpoints.parent.mkdir(parents=True, exist_ok=True)
+    endpoints.write_text(json.dumps(cell.endpoints(), indent=2) + "\n")
+    print(f"station-sim: endpoints written to {endpoints}", flush=True)
+    loop = asyncio.get_running_loop()
+    session = open_session(connect=[args.connect])
+    operator = SimOperator(cell, session, station.station.id, loop)
+
+    def on_control(query: zenoh.Query) -> None:
+        try:
+            reply = apply_control(cell, json.loads(query.payload.to_string()))
+        except (KeyError, ValueError, TypeError, AttributeError) as exc:
+            reply = {"ok": False, "error": f"control: unknown device or fault: {exc}"}
+        query.reply(str(query.key_expr), json.dumps(reply))
+
+    control = session.declare_queryable(f"sim/{station.station.id}/control", on_control)
+    log.info("serving: %s", json.dumps(cell.endpoints()))
+    stop = asyncio.Event()
+    for sig in (signal.SIGTERM, signal.SIGINT):
+        loop.add_signal_handler(sig, stop.set)
+    await stop.wait()
+    log.info("stopping (sim operator handled %d prompts)", operator.handled)
+    control.undeclare()
+    operator.close()
+    session.close()
+    await cell.stop()
+    return 0
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="station-sim", description=__doc__.split("\n")[0])
+    parser.add_argument("--config", required=True, help="world file (config/sim/world.toml)")
+    parser.add_argument(
+        "--endpoints",
+        help="where to write the endpoints JSON (default: the "
+        "station config's devices.endpoints_file)",
+    )
+    parser.add_argument("--connect", default=DEFAULT_ROUTER, help="Zenoh router endpoint")
+    parser.add_argument(
+        "--time-scale",
+        type=float,
+        default=1.0,
+        help="multiply every simulated duration (0.01: 100x faster)",
+    )
+    parser.add_argument("--bodies", type=int, default=3, help="bodies the sim PLC presents")
+    parser.add_argument("--log-level", default="INFO")
+    args = parser.parse_args(argv)
+    logging.basicConfig(
+        level=args.log_level.upper(), format="%(asctime)s %(levelname)s %(name)s: %(message)s"
+    )
+    logging.getLogger("can.interfaces.socketcand").setLevel(logging.ERROR)
+    try:
+        return asyncio.run(run(args))
+    except ConfigError as exc:
+        print("\n".join(exc.errors), file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

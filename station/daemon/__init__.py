@@ -1,0 +1,1 @@
+"""The station daemon `stationd`: devices, sequencer, Zenoh service."""

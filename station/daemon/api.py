@@ -1,0 +1,186 @@
+"""The daemon's Zenoh interface (docs/zenoh-api.md): command queryables, publications, history.
+
+Zenoh calls the callbacks on its own threads; each callback only hands the query to the event
+loop (`call_soon_threadsafe`) and returns. Handlers run on the loop and reply there. Every
+payload is JSON with `"schema": 1`; a bad payload is an error reply, never an exception in the
+daemon.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import logging
+from collections.abc import Awaitable, Callable
+from typing import Any, Literal
+
+import zenoh
+from pydantic import BaseModel, ConfigDict, Field, ValidationError
+
+from station.config import describe_error, dotted_path
+
+log = logging.getLogger(__name__)
+
+SCHEMA = 1
+MAX_PAYLOAD_BYTES = 65536
+BODY_ID_PATTERN = r"^[A-Za-z0-9_-]{1,64}$"
+
+
+class Command(BaseModel):
+    model_config = ConfigDict(extra="forbid", strict=True)
+
+
+class MeasureCommand(Command):
+    body_id: str | None = Field(default=None, pattern=BODY_ID_PATTERN)
+
+
+class CalibrateCommand(Command):
+    method: Literal["posture", "kinematic", "kinematic_compensated"]
+    robots: list[str] = Field(min_length=1)
+
+
+class AckCommand(Command):
+    run_id: str
+    seq: int = Field(ge=1)
+    note: str = ""
+
+
+class EmptyCommand(Command):
+    pass
+
+
+COMMANDS: dict[str, type[Command]] = {
+    "measure": MeasureCommand,
+    "calibrate": CalibrateCommand,
+    "abort": EmptyCommand,
+    "ack": AckCommand,
+    "status": EmptyCommand,
+}
+
+Handler = Callable[[str, Command], Awaitable[dict[str, Any]]]
+HistoryHandler = Callable[[str], list[tuple[str, dict[str, Any]]]]
+
+
+def parse_command(name: str, payload: bytes | None) -> Command:
+    """Validate a command payload; raises ValueError with a message naming the field."""
+    raw = payload or b""
+    if len(raw) > MAX_PAYLOAD_BYTES:
+        raise ValueError(f"payload of {len(raw)} bytes is over the limit of {MAX_PAYLOAD_BYTES}")
+    text = raw.decode("utf-8", errors="strict").strip() if raw else ""
+    try:
+        data = json.loads(text) if text else {}
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"payload is not JSON: {exc}") from None
+    if not isinstance(data, dict):
+        raise ValueError(f"payload must be a JSON object, got {type(data).__name__}")
+    data.pop("schema", None)
+    try:
+        return COMMANDS[name].model_validate(data)
+    except ValidationError as exc:
+        problems = [f"payload.{dotted_path(e['loc'])}: {describe_error(e)}" for e in exc.errors()]
+        raise ValueError("; ".join(problems)) from None
+
+
+def dumps(payload: dict[str, Any]) -> str:
+    return json.dumps({"schema": SCHEMA, **payload}, allow_nan=False)
+
+
+class StationApi:
+    """Declares the station's Zenoh entities and routes queries to the daemon's handlers."""
+
+    def __init__(
+        self,
+        session: zenoh.Session,
+        station_id: str,
+        loop: asyncio.AbstractEventLoop,
+        handler: Handler,
+        history: dict[str, HistoryHandler],
+    ) -> None:
+        self.session = session
+        self.prefix = f"station/{station_id}"
+        self.loop = loop
+        self.handler = handler
+        self.history = history
+        self._entities: list[Any] = []
+        self._publishers: dict[str, zenoh.Publisher] = {}
+
+    def declare(self) -> None:
+        for name in COMMANDS:
+            key = f"{self.prefix}/cmd/{name}"
+            self._entities.append(
+                self.session.declare_queryable(
+                    key, lambda q, name=name: self._on_query(name, q), complete=True
+                )
+            )
+        for kind in self.history:
+            key = f"{self.prefix}/history/{kind}/**"
+            self._entities.append(
+                self.session.declare_queryable(
+                    key, lambda q, kind=kind: self._on_history(kind, q), complete=True
+                )
+            )
+        for topic in ("state", "progress", "prompt"):
+            self._publishers[topic] = self.session.declare_publisher(
+                f"{self.prefix}/{topic}", encoding=zenoh.Encoding.APPLICATION_JSON
+            )
+        self._entities.append(self.session.liveliness().declare_token(f"{self.prefix}/alive"))
+
+    def close(self) -> None:
+        for entity in [*self._entities, *self._publishers.values()]:
+            try:
+                entity.undeclare()
+            except Exception:  # undeclaring on shutdown; the session closes next
+                log.debug("undeclare failed", exc_info=True)
+        self._entities.clear()
+        self._publishers.clear()
+
+    # --- publications (call from the event loop) ---------------------------------------------
+
+    def publish(self, topic: str, payload: dict[str, Any]) -> None:
+        """Publish on state/progress/prompt."""
+        self._publishers[topic].put(dumps(payload))
+
+    def put(self, suffix: str, payload: dict[str, Any]) -> None:
+        """Publish on `station/<id>/<suffix>` (results/<body_id>, calibration/<robot>)."""
+        self.session.put(
+            f"{self.prefix}/{suffix}", dumps(payload), encoding=zenoh.Encoding.APPLICATION_JSON
+        )
+
+    # --- queries (Zenoh threads -> loop) --------------------------------------------------------
+
+    def _on_query(self, name: str, query: zenoh.Query) -> None:
+        payload = query.payload.to_bytes() if query.payload is not None else None
+        self.loop.call_soon_threadsafe(self._spawn, name, query, payload)
+
+    def _spawn(self, name: str, query: zenoh.Query, payload: bytes | None) -> None:
+        self.loop.create_task(self._answer(name, query, payload))
+
+    async def _answer(self, name: str, query: zenoh.Query, payload: bytes | None) -> None:
+        key = f"{self.prefix}/cmd/{name}"
+        try:
+            command = parse_command(name, payload)
+            reply = {"ok": True, **await self.handler(name, command)}
+        except (ValueError, UnicodeDecodeError) as exc:
+            reply = {"ok": False, "error": f"{name}: {exc}"}
+        except Exception as exc:  # a handler bug must not kill the daemon
+            log.exception("command %s failed", name)
+            reply = {"ok": False, "error": f"{name}: internal error: {exc}"}
+        try:
+            query.reply(key, dumps(reply), encoding=zenoh.Encoding.APPLICATION_JSON)
+        except Exception:  # the querier may have gone (timeout)
+            log.warning("reply to %s could not be sent", key, exc_info=True)
+
+    def _on_history(self, kind: str, query: zenoh.Query) -> None:
+        selector = str(query.key_expr)
+        self.loop.call_soon_threadsafe(self._answer_history, kind, query, selector)
+
+    def _answer_history(self, kind: str, query: zenoh.Query, selector: str) -> None:
+        base = f"{self.prefix}/history/{kind}/"
+        rest = selector[len(base) :] if selector.startswith(base) else "**"
+        try:
+            for key_suffix, payload in self.history[kind](rest):
+                query.reply(
+                    base + key_suffix, dumps(payload), encoding=zenoh.Encoding.APPLICATION_JSON
+                )
+        except Exception:
+            log.exception("history query %s failed", selector)

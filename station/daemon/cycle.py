@@ -1,0 +1,152 @@
+"""The measurement cycle: PLC handshake, four robots concurrently, one result per body.
+
+Per posture: move, settle, read joints, capture, measure, transform into W with the robot's
+active calibration, compare with nominal. A device fault after the configured retries marks the
+robot's affected features NOT_MEASURED with the fault; the cycle always ends with a complete
+result (every feature present, measured or with its reason).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+from drivers.errors import DeviceError
+from drivers.plc.registers import StationState
+from station.calibration.errors import CalibrationError
+from station.clock import utc_now
+from station.config import CycleSection
+from station.daemon.devices import RobotDrivers, StationDrivers
+from station.daemon.poses import PoseSource
+from station.features import Feature, FeatureList
+from station.measurement import measure_feature, not_measured, verdict
+from station.vision.sensor import SensorModel
+
+log = logging.getLogger(__name__)
+
+
+@dataclass
+class RobotSetup:
+    """What a robot needs for the cycle: drivers, sensor model, pose source, calibration id."""
+
+    drivers: RobotDrivers
+    sensor: SensorModel
+    poses: PoseSource | None
+    calibration: dict[str, Any] | None
+
+
+Progress = Callable[[dict[str, Any]], None]
+
+
+async def _measure_posture(setup: RobotSetup, feature: Feature, cfg: CycleSection) -> dict:
+    """One feature, with retries on device faults; never raises for a device or vision fault."""
+    if setup.poses is None:
+        return not_measured(feature, f"robot {feature.robot} has no active calibration")
+    last = ""
+    for attempt in range(cfg.retries + 1):
+        try:
+            await setup.drivers.motion.move_to(feature.posture, cfg.move_timeout_s)
+            if cfg.settle_s:
+                await asyncio.sleep(cfg.settle_s)
+            joints = await setup.drivers.joints.next_joints(cfg.capture_timeout_s)
+            frame = await setup.drivers.camera.capture(cfg.capture_timeout_s)
+            H_w_s = setup.poses(feature.posture, joints.q_rad)
+            result = await asyncio.to_thread(
+                measure_feature, frame.image, setup.sensor, feature, H_w_s, setup.calibration
+            )
+            result["joints_deg"] = joints.q_deg.tolist()
+            return result
+        except DeviceError as exc:
+            last = str(exc)
+            log.warning("%s attempt %d: %s", feature.name, attempt + 1, exc)
+        except CalibrationError as exc:
+            return not_measured(feature, str(exc), calibration=setup.calibration)
+    return not_measured(
+        feature,
+        f"device fault after {cfg.retries + 1} attempts: {last}",
+        calibration=setup.calibration,
+    )
+
+
+async def _robot_run(
+    setup: RobotSetup, features: list[Feature], cfg: CycleSection, report: Callable[[dict], None]
+) -> list[dict]:
+    out = []
+    for feature in features:
+        result = await _measure_posture(setup, feature, cfg)
+        out.append(result)
+        report(result)
+    return out
+
+
+async def run_cycle(
+    station_id: str,
+    cycle: int,
+    drivers: StationDrivers,
+    features: FeatureList,
+    robots: dict[str, RobotSetup],
+    cfg: CycleSection,
+    progress: Progress,
+    body_id_override: str | None = None,
+    on_body: Callable[[str], None] | None = None,
+) -> tuple[dict[str, Any], int]:
+    """Run one cycle; returns (complete result, PLC body sequence number).
+
+    The PLC handshake: ready, wait for a clamped and identified body, busy. The caller commits
+    the result, then reports it to the PLC (`finish_body`).
+    """
+    plc = drivers.plc
+    await plc.set_state(StationState.READY)
+    line = await plc.wait_for_body(cfg.body_timeout_s)
+    body_id = body_id_override or line.body_id or f"body-{line.body_seq}"
+    await plc.set_state(StationState.BUSY)
+    if on_body is not None:
+        on_body(body_id)
+    started = utc_now()
+    total = len(features.features)
+    done = 0
+
+    def report(result: dict) -> None:
+        nonlocal done
+        done += 1
+        progress(
+            {
+                "kind": "feature",
+                "cycle": cycle,
+                "body_id": body_id,
+                "done": done,
+                "total": total,
+                "feature": result,
+            }
+        )
+
+    tasks = [_robot_run(robots[name], features.for_robot(name), cfg, report) for name in robots]
+    per_robot = await asyncio.gather(*tasks)
+    measured = {f["id"]: f for run in per_robot for f in run}
+    # features of robots the station does not run are reported, not dropped
+    results = [
+        measured.get(f.id) or not_measured(f, f"robot {f.robot} is not in this station")
+        for f in features.features
+    ]
+    result = {
+        "schema": 1,
+        "result_id": f"{station_id}-{cycle:06d}-{body_id}",
+        "station": station_id,
+        "cycle": cycle,
+        "body_id": body_id,
+        "body_seq": line.body_seq,
+        "started": started,
+        "finished": utc_now(),
+        "verdict": verdict(results),
+        "features": results,
+    }
+    return result, line.body_seq
+
+
+async def finish_body(drivers: StationDrivers, body_seq: int, ok: bool, timeout_s: float) -> None:
+    """Report the result to the PLC and wait until the body has left the station."""
+    await drivers.plc.report_result(body_seq, ok)
+    await drivers.plc.wait_released(body_seq, timeout_s)

@@ -1,0 +1,377 @@
+"""`stationd`: one asyncio loop with the drivers, the sequencer, the stores and the Zenoh API.
+
+Start: load and check the config, open the stores, build the drivers (real or simulated by
+config only) and connect them (a device that does not answer is retried in the background and
+shows in the health report), declare the Zenoh API, then READY. SIGTERM: the running cycle or
+calibration is aborted, the devices close, the stores close, STOPPING.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import logging
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from drivers.errors import DeviceError
+from drivers.plc.registers import StationState
+from station.calibration.artefact_config import load_artefacts
+from station.calibration.errors import CalibrationError
+from station.calibration.instruments import Instruments
+from station.calibration.method1_procedure import CellData, calibrate_method1
+from station.calibration.procedure import Procedure, Prompt, jsonable
+from station.clock import utc_now
+from station.config import StationConfig, load_station_config
+from station.daemon.api import AckCommand, CalibrateCommand, Command, MeasureCommand, StationApi
+from station.daemon.cycle import RobotSetup, finish_body, run_cycle
+from station.daemon.devices import StationDrivers, build_drivers
+from station.daemon.poses import pose_source
+from station.features import load_features
+from station.sdnotify import Notifier
+from station.sequencer.states import CommandRefused, State, StateMachine
+from station.store.calibrations import CalibrationStore
+from station.store.results import ResultStore
+from station.vision.sensor import load_sensor_model
+from station.zenoh_session import open_session
+
+log = logging.getLogger(__name__)
+RECONNECT_PERIOD_S = 2.0
+OUTBOX_PERIOD_S = 2.0
+SUPPORTED_METHODS = ("posture",)
+
+
+@dataclass
+class ZenohOperator:
+    """Prompts go out on `prompt`; acknowledgements come back through `cmd/ack`."""
+
+    publish: Any
+    current: Prompt | None = None
+    _waiting: dict[tuple[str, int], asyncio.Future[dict[str, Any]]] = field(default_factory=dict)
+
+    async def show(self, prompt: Prompt) -> None:
+        self.current = prompt
+        if prompt.expects == "ack":
+            key = (prompt.run_id, prompt.seq)
+            self._waiting[key] = asyncio.get_running_loop().create_future()
+        self.publish(prompt.to_dict())
+
+    async def wait_ack(self, prompt: Prompt, timeout_s: float) -> dict[str, Any]:
+        future = self._waiting[(prompt.run_id, prompt.seq)]
+        try:
+            return await asyncio.wait_for(future, timeout_s)
+        finally:
+            self._waiting.pop((prompt.run_id, prompt.seq), None)
+
+    def ack(self, command: AckCommand) -> None:
+        future = self._waiting.get((command.run_id, command.seq))
+        if future is None or future.done():
+            waiting = [f"{r}#{s}" for r, s in self._waiting]
+            raise ValueError(
+                f"seq: no prompt {command.run_id}#{command.seq} is waiting for an "
+                f"acknowledgement (waiting: {', '.join(waiting) or 'none'})"
+            )
+        future.set_result({"note": command.note, "t": utc_now()})
+
+    def cancel_all(self) -> None:
+        for future in self._waiting.values():
+            future.cancel()
+        self._waiting.clear()
+        self.current = None
+
+
+class StationDaemon:
+    """The daemon (see the module docstring)."""
+
+    def __init__(self, config_path: str | Path, connect: list[str] | None = None) -> None:
+        self.config_path = Path(config_path)
+        self.connect = connect or []
+        self.config: StationConfig = load_station_config(self.config_path)
+        base = self.config_path.parent
+        self.id = self.config.station.id
+        self.features = load_features(base / self.config.features_file)
+        self.artefacts = load_artefacts(base / self.config.artefacts_file)
+        self.sensors = {r.name: load_sensor_model(base / r.sensor_file) for r in self.config.robots}
+        state_dir = base / self.config.station.state_dir
+        self.calibrations = CalibrationStore(state_dir / "calibrations.sqlite")
+        self.results = ResultStore(state_dir / "results.sqlite")
+        self.drivers: StationDrivers = build_drivers(self.config, base)
+        self.sm = StateMachine()
+        self.notifier = Notifier()
+        self.api: StationApi | None = None
+        self.session = None
+        self.operator = ZenohOperator(publish=lambda p: self._publish("prompt", p))
+        self.task: asyncio.Task[None] | None = None
+        self.cycle: int | None = None
+        self.run_id: str | None = None
+        self._background: list[asyncio.Task[None]] = []
+        self._stopped = asyncio.Event()
+
+    # --- lifecycle ------------------------------------------------------------------------------
+
+    async def start(self) -> None:
+        loop = asyncio.get_running_loop()
+        await asyncio.gather(*(self._connect(d) for d in self.drivers.all()))
+        z = self.config.zenoh
+        zfile = self.config_path.parent / z.config_file if z.config_file else None
+        self.session = open_session(connect=self.connect or z.connect, config_file=zfile)
+        self.api = StationApi(
+            self.session,
+            self.id,
+            loop,
+            self.handle,
+            {"results": self._history_results, "calibration": self._history_calibration},
+        )
+        self.api.declare()
+        self._background = [
+            loop.create_task(self._reconnect_loop()),
+            loop.create_task(self._outbox_loop()),
+        ]
+        if self.notifier.watchdog_s:
+            self._background.append(loop.create_task(self._watchdog_loop()))
+        self._publish_state()
+        self.notifier.ready(f"idle, {len(self.config.robots)} robots")
+        log.info("stationd %s ready", self.id)
+
+    async def stop(self) -> None:
+        self.notifier.stopping("stopping")
+        if self.task is not None and not self.task.done():
+            self.task.cancel()
+            with contextlib.suppress(asyncio.CancelledError, Exception):
+                await self.task
+        if self.sm.state is not State.STOPPING:
+            self.sm.to(State.STOPPING, "SIGTERM")
+            self._publish_state()
+        for task in self._background:
+            task.cancel()
+        for device in self.drivers.all():
+            with contextlib.suppress(Exception):
+                await device.close()
+        if self.api is not None:
+            self.api.close()
+        if self.session is not None:
+            self.session.close()
+        self.calibrations.close()
+        self.results.close()
+        self._stopped.set()
+
+    async def _connect(self, device: Any) -> None:
+        try:
+            await device.connect()
+        except (DeviceError, OSError) as exc:
+            log.warning("%s: not connected: %s (retrying in the background)", device.name, exc)
+
+    async def _reconnect_loop(self) -> None:
+        while True:
+            await asyncio.sleep(RECONNECT_PERIOD_S)
+            for device in self.drivers.all():
+                if not device.connected and not getattr(device, "_reconnect_task", None):
+                    await self._connect(device)
+
+    async def _watchdog_loop(self) -> None:
+        assert self.notifier.watchdog_s
+        while True:
+            await asyncio.sleep(self.notifier.watchdog_s)
+            if self.sm.state is not State.FAULT:  # ping only while healthy
+                self.notifier.watchdog()
+
+    # --- publications ---------------------------------------------------------------------------
+
+    def _publish(self, topic: str, payload: dict[str, Any]) -> None:
+        if self.api is not None:
+            self.api.publish(topic, payload)
+
+    def _publish_state(self) -> None:
+        self._publish(
+            "state", {"state": str(self.sm.state), "reason": self.sm.reason, "t": utc_now()}
+        )
+
+    def _to(self, state: State, reason: str = "") -> None:
+        self.sm.to(state, reason)
+        self._publish_state()
+        self.notifier.status(f"{state}{': ' + reason if reason else ''}")
+
+    def _flush_outbox(self) -> None:
+        if self.api is None:
+            return
+        for stored in self.results.pending():
+            try:
+                self.api.put(f"results/{stored.body_id}", stored.payload)
+            except Exception as exc:  # the router may be gone: keep it pending
+                self.results.failed(stored.result_id, str(exc))
+                log.warning("result %s not published: %s", stored.result_id, exc)
+                return
+            self.results.published(stored.result_id)
+
+    async def _outbox_loop(self) -> None:
+        while True:
+            self._flush_outbox()
+            await asyncio.sleep(OUTBOX_PERIOD_S)
+
+    # --- commands -------------------------------------------------------------------------------
+
+    async def handle(self, name: str, command: Command) -> dict[str, Any]:
+        """Run one command; CommandRefused/ValueError become error replies (see StationApi)."""
+        try:
+            self.sm.check(name)
+        except CommandRefused as exc:
+            raise ValueError(str(exc)) from None
+        if name == "status":
+            return self.status()
+        if name == "measure":
+            assert isinstance(command, MeasureCommand)
+            return self._start_measure(command.body_id)
+        if name == "calibrate":
+            assert isinstance(command, CalibrateCommand)
+            return self._start_calibration(command)
+        if name == "ack":
+            assert isinstance(command, AckCommand)
+            self.operator.ack(command)
+            return {"acked": command.seq}
+        if name == "abort":
+            was = str(self.sm.state)
+            self._to(State.ABORTING, "abort command")
+            if self.task is not None:
+                self.task.cancel()
+            return {"aborted": was}
+        raise ValueError(f"unknown command {name}")
+
+    def status(self) -> dict[str, Any]:
+        active = {}
+        for robot in self.config.robots:
+            record = self.calibrations.active(robot.name)
+            active[robot.name] = None if record is None else record.summary()
+        return {
+            "station": self.id,
+            "state": str(self.sm.state),
+            "reason": self.sm.reason,
+            "cycle": self.cycle,
+            "run_id": self.run_id,
+            "prompt": None if self.operator.current is None else self.operator.current.to_dict(),
+            "devices": {d.name: jsonable(d.health().as_dict()) for d in self.drivers.all()},
+            "calibrations": active,
+        }
+
+    def _start_measure(self, body_id: str | None) -> dict[str, Any]:
+        self.cycle = self.results.next_cycle()
+        self._to(State.WAITING_FOR_BODY, f"cycle {self.cycle}")
+        self.task = asyncio.get_running_loop().create_task(self._measure(self.cycle, body_id))
+        return {"cycle": self.cycle}
+
+    def _robot_setups(self) -> dict[str, RobotSetup]:
+        setups = {}
+        for robot in self.config.robots:
+            record = self.calibrations.active(robot.name)
+            poses = None if record is None else pose_source(robot.name, record.record)
+            calibration = None if record is None else {"method": record.method, "id": record.id}
+            setups[robot.name] = RobotSetup(
+                self.drivers.robots[robot.name], self.sensors[robot.name], poses, calibration
+            )
+        return setups
+
+    async def _measure(self, cycle: int, body_id: str | None) -> None:
+        try:
+            result, body_seq = await run_cycle(
+                self.id,
+                cycle,
+                self.drivers,
+                self.features,
+                self._robot_setups(),
+                self.config.cycle,
+                lambda p: self._publish("progress", p),
+                body_id,
+                on_body=lambda b: self._to(State.MEASURING, f"cycle {cycle}, body {b}"),
+            )
+            self.results.commit(result["result_id"], result["body_id"], result)
+            self._flush_outbox()
+            await finish_body(
+                self.drivers, body_seq, result["verdict"] == "OK", self.config.cycle.body_timeout_s
+            )
+            self._to(State.IDLE, f"cycle {cycle} done: {result['verdict']}")
+        except asyncio.CancelledError:
+            with contextlib.suppress(DeviceError):
+                await self.drivers.plc.set_state(StationState.READY)
+            if self.sm.state is not State.STOPPING:
+                self._to(State.IDLE, f"cycle {cycle} aborted")
+            raise
+        except DeviceError as exc:
+            log.error("cycle %d: %s", cycle, exc)
+            self._to(State.FAULT, f"cycle {cycle}: {exc}")
+            self._to(State.IDLE, f"cycle {cycle} failed: {exc}")
+
+    def _start_calibration(self, command: CalibrateCommand) -> dict[str, Any]:
+        names = [r.name for r in self.config.robots]
+        unknown = [r for r in command.robots if r not in names]
+        if unknown:
+            raise ValueError(f"robots: unknown robot(s) {unknown} (station has {names})")
+        if command.method not in SUPPORTED_METHODS:
+            raise ValueError(
+                f"method: {command.method!r} is not available in this build "
+                f"(available: {', '.join(SUPPORTED_METHODS)})"
+            )
+        self.run_id = f"cal-{utc_now().replace(':', '').replace('.', '')}"
+        self._to(State.CALIBRATING, f"{command.method} {','.join(command.robots)}")
+        self.task = asyncio.get_running_loop().create_task(
+            self._calibrate(self.run_id, command.method, command.robots)
+        )
+        return {"run_id": self.run_id}
+
+    async def _calibrate(self, run_id: str, method: str, robots: list[str]) -> None:
+        proc = Procedure(
+            run_id,
+            self.operator,
+            on_progress=lambda e: self._publish(
+                "progress", {"kind": "calibration", "run_id": run_id, "event": e}
+            ),
+        )
+        ins = Instruments(
+            tracker=self.drivers.tracker,
+            arm=self.drivers.arm,
+            cameras={r: d.camera for r, d in self.drivers.robots.items()},
+            motion={r: d.motion for r, d in self.drivers.robots.items()},
+        )
+        cell = CellData(
+            self.artefacts,
+            self.sensors,
+            {
+                r.name: [f.posture for f in self.features.for_robot(r.name)]
+                for r in self.config.robots
+            },
+        )
+        try:
+            record = await calibrate_method1(proc, ins, cell, robots)
+            stored = self.calibrations.add(method, robots, record)
+            for robot in robots:
+                if self.api is not None:
+                    self.api.put(
+                        f"calibration/{robot}", {"robot": robot, "calibration": stored.summary()}
+                    )
+            self._to(State.IDLE, f"calibration {stored.id} stored")
+        except asyncio.CancelledError:
+            if self.sm.state is not State.STOPPING:
+                self._to(State.IDLE, f"calibration {run_id} aborted, nothing stored")
+            raise
+        except (CalibrationError, DeviceError) as exc:
+            log.error("calibration %s failed: %s", run_id, exc)
+            self._to(State.IDLE, f"calibration {run_id} failed, nothing stored: {exc}")
+        finally:
+            self.operator.cancel_all()
+
+    # --- history --------------------------------------------------------------------------------
+
+    def _history_results(self, rest: str) -> list[tuple[str, dict[str, Any]]]:
+        body = rest.split("/", 1)[0]
+        rows = self.results.history(None if body in ("**", "*", "") else body)
+        return [(f"{r.body_id}/{r.result_id}", r.payload) for r in rows]
+
+    def _history_calibration(self, rest: str) -> list[tuple[str, dict[str, Any]]]:
+        robot = rest.split("/", 1)[0]
+        records = self.calibrations.history(None if robot in ("**", "*", "") else robot)
+        out = []
+        for rec in records:
+            for r in rec.robots:
+                if robot in ("**", "*", "") or r == robot:
+                    data = rec.record.get("robots", {}).get(r, {})
+                    out.append((f"{r}/{rec.id}", {**rec.summary(), "robot": r, "data": data}))
+        return out

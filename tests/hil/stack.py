@@ -1,0 +1,131 @@
+"""The whole simulated station as separate processes: router, station-sim, stationd."""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+from station.zenoh_session import open_session
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+class Stack:
+    """Processes of one simulated station in `work` (a copy of config/ and its own state)."""
+
+    def __init__(self, work: Path, time_scale: float = 0.005, bodies: int = 3) -> None:
+        self.work = work
+        shutil.copytree(ROOT / "config", work / "config")
+        self.config = work / "config" / "station.toml"
+        self.endpoint = f"tcp/127.0.0.1:{free_port()}"
+        self.time_scale, self.bodies = time_scale, bodies
+        self.procs: dict[str, subprocess.Popen] = {}
+        self.env = dict(os.environ, PYTHONPATH=str(ROOT))
+        self.session = None
+
+    def _spawn(self, name: str, args: list[str]) -> None:
+        log = open(self.work / f"{name}.log", "w")  # noqa: SIM115 - closed with the process
+        self.procs[name] = subprocess.Popen(
+            [sys.executable, *args], env=self.env, stdout=log, stderr=subprocess.STDOUT
+        )
+
+    def start(self) -> None:
+        self._spawn("router", ["-m", "station.tools.router", "--listen", self.endpoint])
+        self._spawn(
+            "sim",
+            [
+                "-m",
+                "sim_devices.station_sim",
+                "--config",
+                str(self.work / "config" / "sim" / "world.toml"),
+                "--connect",
+                self.endpoint,
+                "--time-scale",
+                str(self.time_scale),
+                "--bodies",
+                str(self.bodies),
+            ],
+        )
+        endpoints = self.work / "var" / "sim1" / "endpoints.json"
+        self._wait(lambda: endpoints.exists(), 20, "station-sim endpoints")
+        self.start_daemon()
+
+    def start_daemon(self) -> None:
+        self._spawn(
+            "stationd",
+            ["-m", "station.daemon.main", "--config", str(self.config), "--connect", self.endpoint],
+        )
+        if self.session is None:
+            self.session = open_session(connect=[self.endpoint])
+        self._wait(lambda: self.query("status", timeout=1.0) is not None, 30, "stationd status")
+
+    def _wait(self, ready, timeout_s: float, what: str) -> None:
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            if ready():
+                return
+            for name, proc in self.procs.items():
+                if proc.poll() is not None:
+                    raise RuntimeError(f"{name} exited: {(self.work / f'{name}.log').read_text()}")
+            time.sleep(0.1)
+        raise TimeoutError(f"{what} not ready within {timeout_s} s")
+
+    def query(
+        self,
+        command: str,
+        payload: Any = None,
+        timeout: float = 5.0,
+        raw: bytes | str | None = None,
+    ) -> dict[str, Any] | None:
+        body = raw if raw is not None else json.dumps(payload or {})
+        for reply in self.session.get(f"station/sim1/cmd/{command}", payload=body, timeout=timeout):
+            if reply.ok is not None:
+                return json.loads(reply.ok.payload.to_string())
+        return None
+
+    def history(self, kind: str, selector: str = "**") -> list[tuple[str, dict[str, Any]]]:
+        return [
+            (str(r.ok.key_expr), json.loads(r.ok.payload.to_string()))
+            for r in self.session.get(f"station/sim1/history/{kind}/{selector}", timeout=5.0)
+            if r.ok is not None
+        ]
+
+    def wait_state(self, state: str, timeout_s: float) -> dict[str, Any]:
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            status = self.query("status", timeout=2.0)
+            if status and status["state"] == state:
+                return status
+            time.sleep(0.05)
+        raise TimeoutError(f"state {state} not reached within {timeout_s} s: {status}")
+
+    def kill_daemon(self) -> None:
+        self.procs["stationd"].send_signal(signal.SIGKILL)
+        self.procs["stationd"].wait(10)
+
+    def stop(self) -> None:
+        if self.session is not None:
+            self.session.close()
+        for name in ("stationd", "sim", "router"):
+            proc = self.procs.get(name)
+            if proc is not None and proc.poll() is None:
+                proc.send_signal(signal.SIGTERM)
+                try:
+                    proc.wait(15)
+                except subprocess.TimeoutExpired:
+                    proc.kill()
+                    proc.wait(5)

@@ -1,0 +1,106 @@
+"""End to end over Zenoh on 127.0.0.1: router, station-sim and stationd as processes."""
+
+from __future__ import annotations
+
+import json
+import time
+
+import pytest
+
+from tests.hil.stack import Stack
+
+
+@pytest.fixture
+def stack(tmp_path):
+    s = Stack(tmp_path, time_scale=0.005, bodies=3)
+    s.start()
+    yield s
+    s.stop()
+
+
+@pytest.fixture(scope="module")
+def shared_stack(tmp_path_factory):
+    s = Stack(tmp_path_factory.mktemp("shared"), time_scale=0.005, bodies=3)
+    s.start()
+    yield s
+    s.stop()
+
+
+def test_calibrate_then_measure_gives_a_complete_result(stack):
+    reply = stack.query("calibrate", {"method": "posture", "robots": ["r3"]})
+    assert reply["ok"], reply
+    status = stack.wait_state("idle", 120)
+    assert "stored" in status["reason"], status
+    assert status["calibrations"]["r3"]["method"] == "posture"
+    reply = stack.query("measure", {})
+    assert reply["ok"] and reply["cycle"] >= 1
+    stack.wait_state("idle", 120)
+    ((key, result),) = stack.history("results")
+    assert key.endswith(f"/{result['body_id']}/{result['result_id']}")
+    assert len(result["features"]) == 69
+    by_robot = {}
+    for f in result["features"]:
+        by_robot.setdefault(f["robot"], []).append(f)
+    # r3 is calibrated: its features are measured; the others say why they are not
+    assert sum(f["status"] != "NOT_MEASURED" for f in by_robot["r3"]) >= 15
+    for robot in ("r1", "r2", "r4"):
+        assert all(
+            f["status"] == "NOT_MEASURED" and "no active calibration" in f["reason"]
+            for f in by_robot[robot]
+        )
+    assert result["verdict"] in ("NOK", "INCOMPLETE")
+    ((_, calib),) = stack.history("calibration", "r3/**")
+    assert len(calib["data"]["postures"]) == 17
+
+
+@pytest.mark.parametrize(
+    "command, payload, error",
+    [
+        ("measure", b"{not json", "not JSON"),
+        ("measure", {"body": "x"}, "payload.body: unknown field"),
+        ("measure", {"body_id": "a/b"}, "payload.body_id: String should match pattern"),
+        ("measure", {"body_id": 5}, "payload.body_id"),
+        ("calibrate", {"method": "magic", "robots": ["r1"]}, "payload.method: expected one of"),
+        ("calibrate", {"method": "posture", "robots": ["r9"]}, "unknown robot(s) ['r9']"),
+        ("ack", {"run_id": "x", "seq": 1}, "ack is not accepted in state idle"),
+        ("abort", {}, "abort is not accepted in state idle"),
+        ("status", b"[1, 2]", "must be a JSON object"),
+        ("status", b"x" * 70000, "over the limit"),
+    ],
+)
+def test_bad_commands_get_error_replies_and_the_daemon_lives(shared_stack, command, payload, error):
+    raw = payload if isinstance(payload, bytes) else json.dumps(payload)
+    reply = shared_stack.query(command, raw=raw)
+    assert reply is not None and reply["ok"] is False
+    assert error in reply["error"], reply["error"]
+    assert shared_stack.query("status")["state"] == "idle"
+
+
+def test_abort_mid_cycle(stack):
+    assert stack.query("calibrate", {"method": "posture", "robots": ["r1"]})["ok"]
+    time.sleep(0.3)
+    reply = stack.query("abort")
+    assert reply["ok"] and reply["aborted"] == "calibrating"
+    status = stack.wait_state("idle", 30)
+    assert "aborted, nothing stored" in status["reason"]
+    assert stack.history("calibration") == []
+
+
+def test_killed_mid_cycle_loses_and_duplicates_no_committed_result(stack):
+    assert stack.query("calibrate", {"method": "posture", "robots": ["r3"]})["ok"]
+    stack.wait_state("idle", 120)  # a calibrated robot makes the cycle take its time
+    for _ in range(2):
+        assert stack.query("measure")["ok"]
+        stack.wait_state("idle", 120)
+    before = {r["result_id"] for _, r in stack.history("results")}
+    assert len(before) == 2
+    assert stack.query("measure")["ok"]
+    stack.wait_state("measuring", 30)
+    stack.kill_daemon()
+    stack.start_daemon()
+    after = [r["result_id"] for _, r in stack.history("results")]
+    assert len(after) == len(set(after))  # nothing twice
+    assert before <= set(after)  # nothing lost
+    # the interrupted cycle left nothing behind, and the next cycle gets a new number
+    assert len(after) == 2
+    assert stack.query("status")["state"] == "idle"
