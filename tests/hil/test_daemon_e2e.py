@@ -7,7 +7,7 @@ import time
 
 import pytest
 
-from tests.hil.stack import Stack
+from station.tools.launch import Stack
 
 
 @pytest.fixture

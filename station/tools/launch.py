@@ -1,4 +1,8 @@
-"""The whole simulated station as separate processes: router, station-sim, stationd."""
+"""The whole simulated station as separate processes: router, station-sim, stationd.
+
+Used by `make demo` and the end-to-end tests. The processes are started by module name
+(`python -m ...`), so nothing here imports the simulator.
+"""
 
 from __future__ import annotations
 
@@ -29,7 +33,7 @@ class Stack:
 
     def __init__(self, work: Path, time_scale: float = 0.005, bodies: int = 3) -> None:
         self.work = work
-        shutil.copytree(ROOT / "config", work / "config")
+        shutil.copytree(ROOT / "config", work / "config", dirs_exist_ok=True)
         self.config = work / "config" / "station.toml"
         self.endpoint = f"tcp/127.0.0.1:{free_port()}"
         self.time_scale, self.bodies = time_scale, bodies
