@@ -136,6 +136,8 @@ async def run(args: argparse.Namespace) -> int:
     bodies = [vin(i) for i in range(1, args.bodies + 1)]
     cell = SimCell(world_file, endpoints.parent / "sim-run", args.time_scale, bodies)
     await cell.start()
+    for fault in world.faults:
+        log.warning("fault from config: %s", apply_control(cell, fault.model_dump()))
     endpoints.parent.mkdir(parents=True, exist_ok=True)
     endpoints.write_text(json.dumps(cell.endpoints(), indent=2) + "\n")
     print(f"station-sim: endpoints written to {endpoints}", flush=True)

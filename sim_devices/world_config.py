@@ -126,6 +126,17 @@ class RobotTruth(StrictModel):
     )
 
 
+class FaultConfig(StrictModel):
+    """A fault switched on when station-sim starts (the same switches as its control queryable).
+
+    device: tracker, arm, camera.<robot>, robot.<robot>, plc; fault: the device's switch name.
+    """
+
+    device: str
+    fault: str
+    on: bool | int = True
+
+
 class WorldConfig(StrictModel):
     """Top level of `config/sim/world.toml`."""
 
@@ -144,6 +155,7 @@ class WorldConfig(StrictModel):
     target: TargetTruth
     bench: BenchTruth
     robots: list[RobotTruth] = Field(min_length=1)
+    faults: list[FaultConfig] = Field(default_factory=list)
 
     @model_validator(mode="after")
     def _placements_cover_robots(self) -> WorldConfig:

@@ -104,3 +104,23 @@ def test_killed_mid_cycle_loses_and_duplicates_no_committed_result(stack):
     # the interrupted cycle left nothing behind, and the next cycle gets a new number
     assert len(after) == 2
     assert stack.query("status")["state"] == "idle"
+
+
+def control(stack, request):
+    (reply,) = stack.session.get("sim/sim1/control", payload=json.dumps(request), timeout=5.0)
+    return json.loads(reply.ok.payload.to_string())
+
+
+def test_a_camera_fault_mid_cycle_marks_its_features_not_measured(stack):
+    assert stack.query("calibrate", {"method": "posture", "robots": ["r3"]})["ok"]
+    stack.wait_state("idle", 120)
+    assert control(stack, {"device": "camera.r3", "fault": "fail", "on": True})["ok"]
+    assert control(stack, {"device": "camera.r9", "fault": "fail"})["ok"] is False
+    assert stack.query("measure")["ok"]
+    status = stack.wait_state("idle", 120)
+    assert "INCOMPLETE" in status["reason"]
+    ((_, result),) = stack.history("results")
+    r3 = [f for f in result["features"] if f["robot"] == "r3"]
+    assert len(r3) == 17
+    assert all(f["status"] == "NOT_MEASURED" for f in r3)
+    assert all("device fault after 3 attempts" in f["reason"] for f in r3)
