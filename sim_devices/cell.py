@@ -75,11 +75,13 @@ class SimCell:
         run_dir: str | Path,
         time_scale: float = 1.0,
         bodies: list[str] | None = None,
+        plc_watchdog_s: float = 1.0,
     ) -> None:
         self.world_file = Path(world_file)
         self.world = World.from_file(self.world_file)
         self.run_dir = Path(run_dir)
         self.time_scale = time_scale
+        self.plc_watchdog_s = plc_watchdog_s
         self.bodies = bodies if bodies is not None else [vin(i) for i in range(1, 4)]
         self.programs = load_programs(self.world_file.parent / "programs.toml")
         self.tracker: sim_tracker.SimTracker | None = None
@@ -139,7 +141,10 @@ class SimCell:
             await camera.start()
             self.cameras[name] = camera
         self.plc = SimLinePlc(
-            SimPlcConfig(bodies=self.bodies, time_scale=scale), on_body=self._on_body
+            SimPlcConfig(
+                bodies=self.bodies, time_scale=scale, station_watchdog_s=self.plc_watchdog_s
+            ),
+            on_body=self._on_body,
         )
         await self.plc.start()
         log.info("sim cell started: %s", self.endpoints())

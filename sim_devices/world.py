@@ -179,11 +179,18 @@ class World:
         return compose(self.H_w_f(name), r.H_f_k, r.H_mount_error)
 
     def mount(self, name: str, tool: Tool | None) -> None:
-        """Mount the sensor or the target on the rod of robot `name` (or leave it empty)."""
+        """Mount the sensor or the target on the rod of robot `name` (or leave it empty).
+
+        What was on the rod comes off: a target goes back to the bench.
+        """
         r = self.robot(name)
+        if r.mounted == "target" and self.target_at == ("robot", name):
+            self.target_at = ("bench", "")
         if tool == "sensor" and self.sensor_on_bench == name:
             self.sensor_on_bench = None
         if tool == "target":
+            if self.target_at[0] == "robot" and self.target_at[1] != name:
+                self.robot(self.target_at[1]).mounted = None
             self.target_at = ("robot", name)
         r.mounted = tool
         k = self.config.key
@@ -219,8 +226,9 @@ class World:
         self.arm_robot = name
 
     def put_target_on_bench(self) -> None:
+        """Lay the target on the calibration bench (off a rod if it was mounted)."""
         where, name = self.target_at
-        if where == "robot":
+        if where == "robot" and self.robot(name).mounted == "target":
             self.robot(name).mounted = None
         self.target_at = ("bench", "")
 
