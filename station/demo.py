@@ -1,53 +1,151 @@
-"""`make demo`: the main job on the simulated station, as far as the station is built.
+"""`make demo`: the simulated station, end to end, as an operator would run it.
 
-Today (foundation) this runs the geometry core on a simulated calibration chain: a tracker
-measures body fiducials with datasheet noise, the registration recovers H_w_t, and the frame graph
-composes sensor → target → tracker → body. It says so; the daemon issue turns it into the full
-simulated station (Zenoh router, station-sim, stationd, calibration and three bodies).
+Starts a Zenoh router (a Python session in router mode), `station-sim` (the simulated cell and
+its sim operator) and `stationd` with the default station config, each as its own process on
+127.0.0.1; then, through `stationctl` only: status, method 1 calibration of all four robots
+(the sim operator answers the prompts), the measurement of three bodies, the results table, and
+exports. Writes `var/demo/report.md` (plus `results.csv` and `results.dfq`) and stops every
+process it started. `var/demo` is the demo's scratch folder and is made anew each run.
 """
 
 from __future__ import annotations
 
-import numpy as np
+import argparse
+import json
+import shutil
+import subprocess
+import sys
+import time
+from typing import Any
 
-from station.geometry import (
-    FrameGraph,
-    from_rpy,
-    pose_difference,
-    register_points,
-    transform_points,
-)
+from station.tools.launch import ROOT, Stack
 
-# Tracker MPE ±(15 µm + 6 µm/m); as a 1σ per axis we take MPE/2 (a common datasheet reading).
-TRACKER_SIGMA_MM = 0.5 * (0.015 + 0.006 * 4.0)
+WORK = ROOT / "var" / "demo"
+
+
+def stationctl(stack: Stack, *args: str, capture: bool = False) -> str:
+    """Run `stationctl` against the demo's router; its output goes to the terminal."""
+    cmd = [
+        sys.executable,
+        "-m",
+        "station.cli.stationctl",
+        *args[:1],
+        "--connect",
+        stack.endpoint,
+        *args[1:],
+    ]
+    print(f"\n$ stationctl {' '.join(args)}", flush=True)
+    proc = subprocess.run(
+        cmd, env=stack.env, text=True, check=False, stdout=subprocess.PIPE if capture else None
+    )
+    if proc.returncode != 0:
+        raise SystemExit(f"stationctl {args[0]} failed (exit {proc.returncode})")
+    return proc.stdout or ""
+
+
+def report(
+    results: list[dict[str, Any]], calibrations: list[dict[str, Any]], seconds: dict[str, float]
+) -> str:
+    """The demo report (Markdown)."""
+    lines = [
+        "# Simulated station demo report",
+        "",
+        f"Generated {time.strftime('%Y-%m-%d %H:%M:%S')} by `make demo`.",
+        "",
+        "## Calibration (method 1, per posture)",
+        "",
+        "| robot | calibration id | version | created |",
+        "|---|---|---|---|",
+    ]
+    for cal in calibrations:
+        lines.append(
+            f"| {cal['robot']} | {cal['id']} | {cal['versions'][cal['robot']]} | "
+            f"{cal['created_utc']} |"
+        )
+    lines += [
+        "",
+        "## Bodies",
+        "",
+        "| body | verdict | OK | NOK | not measured | max \\|deviation\\| mm |",
+        "|---|---|---|---|---|---|",
+    ]
+    for r in results:
+        counts = {
+            s: sum(f["status"] == s for f in r["features"]) for s in ("OK", "NOK", "NOT_MEASURED")
+        }
+        devs = [
+            max(abs(d) for d in f["deviation_w_mm"])
+            for f in r["features"]
+            if f["deviation_w_mm"] is not None and f["kind"] == "hole"
+        ]
+        lines.append(
+            f"| {r['body_id']} | {r['verdict']} | {counts['OK']} | {counts['NOK']} | "
+            f"{counts['NOT_MEASURED']} | {max(devs):.3f} |"
+        )
+    lines += ["", "## Timing (wall clock, simulated motion at the demo's time scale)", ""]
+    lines += [f"- {k}: {v:.1f} s" for k, v in seconds.items()]
+    lines += [
+        "",
+        "Deviations are measured minus CAD nominal in the body frame W. The simulated "
+        "body type deviates from CAD by about 0.25 mm per axis (config/sim/world.toml), so "
+        "NOK features are the body's, not the station's.",
+        "",
+    ]
+    return "\n".join(lines)
 
 
 def main() -> None:
-    print("stationd demo — foundation stage: geometry core on a simulated calibration chain")
-    print("(the daemon, devices and sim cell are not built yet; this is the most complete part)\n")
-    rng = np.random.default_rng(2009)
-    H_w_t_true = from_rpy(0.002, -0.001, np.radians(35.0), (3200.0, -1800.0, 400.0))
-    fiducials_w = np.array(
-        [[0, -800, 300], [4200, -800, 300], [4200, 800, 300], [0, 800, 300], [2100, 0, 1400.0]]
+    parser = argparse.ArgumentParser(prog="python -m station.demo", description=__doc__)
+    parser.add_argument(
+        "--time-scale",
+        type=float,
+        default=0.02,
+        help="simulated motion and instrument times × this (default 0.02)",
     )
-    measured_t = transform_points(np.linalg.inv(H_w_t_true), fiducials_w)
-    measured_t += rng.normal(0, TRACKER_SIGMA_MM, measured_t.shape)
-    reg = register_points(measured_t, fiducials_w)
-    print(f"H_w_t from {len(fiducials_w)} fiducials (tracker σ = {TRACKER_SIGMA_MM:.4f} mm/axis)")
-    for i, r in enumerate(reg.residuals_mm):
-        print(f"  fiducial F{i + 1}: residual {r:.4f} mm")
-    dt, dr = pose_difference(reg.H_a_b, H_w_t_true)
-    print(f"  RMS {reg.rms_mm:.4f} mm, condition {reg.condition:.2f}")
-    print(f"  error against truth: {dt:.4f} mm, {dr * 3600:.2f} arcsec\n")
-
-    graph = FrameGraph()
-    graph.add("W", "T", reg.H_a_b)
-    graph.add("T", "G", from_rpy(0.1, 0.2, 0.3, (1500.0, 300.0, 900.0)))
-    graph.add("G", "S", from_rpy(0.0, np.pi / 2, 0.0, (0.0, 0.0, 120.0)))
-    hole_s = np.array([1.5, -2.0, 200.0])
-    print(f"chain {' <- '.join(graph.path('W', 'S'))}:")
-    hole_w = transform_points(graph.transform("W", "S"), hole_s)
-    print(f"  hole at {hole_s.tolist()} mm in S is at {hole_w.round(3).tolist()} mm in W")
+    parser.add_argument("--bodies", type=int, default=3)
+    args = parser.parse_args()
+    if WORK.exists():
+        shutil.rmtree(WORK)
+    WORK.mkdir(parents=True)
+    stack = Stack(WORK, time_scale=args.time_scale, bodies=args.bodies)
+    seconds: dict[str, float] = {}
+    print("Starting the Zenoh router, station-sim and stationd (logs in var/demo/*.log) ...")
+    t0 = time.monotonic()
+    try:
+        stack.start()
+        seconds["start"] = time.monotonic() - t0
+        stationctl(stack, "status")
+        t = time.monotonic()
+        stationctl(
+            stack,
+            "calibrate",
+            "--method",
+            "posture",
+            "--robots",
+            "r1,r2,r3,r4",
+            "--watch",
+            "--timeout",
+            "1200",
+        )
+        seconds["calibration, method 1, four robots"] = time.monotonic() - t
+        results = []
+        for i in range(args.bodies):
+            t = time.monotonic()
+            out = stationctl(stack, "measure", "--json", "--timeout", "600", capture=True)
+            results.append(json.loads(out))
+            seconds[f"body {i + 1} ({results[-1]['body_id']})"] = time.monotonic() - t
+            stationctl(
+                stack, "results", "--body-id", results[-1]["body_id"], "--limit", "1", "--details"
+            )
+        stationctl(stack, "results", "--limit", str(args.bodies))
+        stationctl(stack, "export", "--format", "csv", "--out", str(WORK / "results.csv"))
+        stationctl(stack, "export", "--format", "dfq", "--out", str(WORK / "results.dfq"))
+        calibrations = [payload for _, payload in stack.history("calibration")]
+        (WORK / "report.md").write_text(report(results, calibrations, seconds))
+        print(f"\nReport: {WORK / 'report.md'} (exports: results.csv, results.dfq)")
+    finally:
+        stack.stop()
+    print(f"All processes stopped; the demo took {time.monotonic() - t0:.0f} s.")
 
 
 if __name__ == "__main__":

@@ -6,9 +6,9 @@ import argparse
 import sys
 from collections.abc import Sequence
 
-from station.cli import check_config, robot
+from station.cli import calib, check_config, live, ops, robot
 
-SUBCOMMAND_MODULES = (check_config, robot)
+SUBCOMMAND_MODULES = (check_config, robot, calib, ops, live)
 
 
 def build_parser() -> argparse.ArgumentParser:

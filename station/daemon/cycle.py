@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import asyncio
 import logging
+import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
@@ -48,16 +49,29 @@ async def _measure_posture(setup: RobotSetup, feature: Feature, cfg: CycleSectio
     last = ""
     for attempt in range(cfg.retries + 1):
         try:
+            t0 = time.perf_counter()
             await setup.drivers.motion.move_to(feature.posture, cfg.move_timeout_s)
             if cfg.settle_s:
                 await asyncio.sleep(cfg.settle_s)
+            t1 = time.perf_counter()
             joints = await setup.drivers.joints.next_joints(cfg.capture_timeout_s)
+            t2 = time.perf_counter()
             frame = await setup.drivers.camera.capture(cfg.capture_timeout_s)
+            t3 = time.perf_counter()
             H_w_s = setup.poses(feature.posture, joints.q_rad)
             result = await asyncio.to_thread(
                 measure_feature, frame.image, setup.sensor, feature, H_w_s, setup.calibration
             )
+            t4 = time.perf_counter()
             result["joints_deg"] = joints.q_deg.tolist()
+            # move: the robot's motion and settling; capture: the camera's exposure and
+            # transfer; joints + vision: the station's own work on this posture
+            result["timing_ms"] = {
+                "move": 1e3 * (t1 - t0),
+                "joints": 1e3 * (t2 - t1),
+                "capture": 1e3 * (t3 - t2),
+                "vision": 1e3 * (t4 - t3),
+            }
             return result
         except DeviceError as exc:
             last = str(exc)

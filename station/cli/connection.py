@@ -1,0 +1,200 @@
+"""How `stationctl` reaches a station: Zenoh connection options and a small command client.
+
+Options every operator command takes: `--connect tcp/HOST:PORT` (a router or the daemon;
+default tcp/127.0.0.1:7447) or `--zenoh-config FILE` (a Zenoh JSON5 config; `--connect` given
+as well overrides its endpoints), `--station ID` (default: `station.id` of
+`config/station.toml` in the working directory, else of /etc/stationd/station.toml, else
+`sim1`) and `--reply-timeout S` (seconds to wait for a command's reply, default 5). Sessions
+are clients opened through `station.zenoh_session.open_session` (multicast scouting off).
+Keys and payloads are those of docs/zenoh-api.md.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import queue
+import re
+import tomllib
+from pathlib import Path
+from typing import Any
+
+import zenoh
+
+from station.zenoh_session import DEFAULT_ROUTER, open_session
+
+DEFAULT_STATION = "sim1"
+SAFE_KEY_CHUNK = re.compile(r"^[A-Za-z0-9_-]{1,64}$")  # docs/zenoh-api.md
+STATION_CONFIGS = (Path("config/station.toml"), Path("/etc/stationd/station.toml"))
+
+
+class StationError(RuntimeError):
+    """The station could not be reached, did not answer, or refused (message says which)."""
+
+
+def connection_parent() -> argparse.ArgumentParser:
+    """A parent parser holding the connection options (use with `parents=[...]`)."""
+    p = argparse.ArgumentParser(add_help=False)
+    g = p.add_argument_group("connection")
+    g.add_argument(
+        "--connect",
+        metavar="ENDPOINT",
+        action="append",
+        help=f"Zenoh endpoint to connect to, repeatable (default {DEFAULT_ROUTER})",
+    )
+    g.add_argument("--zenoh-config", metavar="FILE", help="Zenoh JSON5 config file")
+    g.add_argument("--station", metavar="ID", help="station id (default: from station.toml)")
+    g.add_argument(
+        "--reply-timeout",
+        metavar="S",
+        type=float,
+        default=5.0,
+        help="seconds to wait for a command reply (default 5)",
+    )
+    return p
+
+
+def station_id(args: argparse.Namespace, configs: tuple[Path, ...] = STATION_CONFIGS) -> str:
+    """`--station`, else `station.id` of the first station config found, else `sim1`."""
+    if args.station:
+        if not SAFE_KEY_CHUNK.match(args.station):
+            raise StationError(
+                f"--station: expected 1-64 letters, digits, '_' or '-', got {args.station!r}"
+            )
+        return args.station
+    for path in configs:
+        if path.is_file():
+            try:
+                data = tomllib.loads(path.read_text())
+            except (OSError, tomllib.TOMLDecodeError) as exc:
+                raise StationError(f"{path}: cannot read the station id: {exc}") from None
+            sid = data.get("station", {}).get("id")
+            if not isinstance(sid, str) or not SAFE_KEY_CHUNK.match(sid):
+                raise StationError(
+                    f"{path}: station.id: expected 1-64 letters, digits, '_' or '-', got {sid!r}"
+                )
+            return sid
+    return DEFAULT_STATION
+
+
+class StationClient:
+    """A Zenoh client session to one station: commands, history queries, subscriptions."""
+
+    def __init__(self, args: argparse.Namespace) -> None:
+        self.station = station_id(args)
+        self.base = f"station/{self.station}"
+        self.reply_timeout_s = float(args.reply_timeout)
+        connect = args.connect or ([] if args.zenoh_config else [DEFAULT_ROUTER])
+        try:
+            self.session = open_session("client", connect=connect, config_file=args.zenoh_config)
+        except zenoh.ZError as exc:
+            where = ", ".join(connect) or args.zenoh_config
+            raise StationError(f"cannot open a Zenoh session to {where}: {exc}") from None
+        self._subscribers: list[Any] = []
+
+    def __enter__(self) -> StationClient:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def close(self) -> None:
+        for sub in self._subscribers:
+            sub.undeclare()
+        self._subscribers.clear()
+        self.session.close()
+
+    def command(self, name: str, payload: dict[str, Any] | None = None) -> dict[str, Any]:
+        """Send `cmd/<name>` and return its ok reply; StationError on refusal or silence."""
+        key = f"{self.base}/cmd/{name}"
+        body = json.dumps(payload or {})
+        for reply in self.session.get(key, payload=body, timeout=self.reply_timeout_s):
+            if reply.ok is None:
+                text = reply.err.payload.to_string()
+                if text == "Timeout":  # zenoh's own error reply when the timeout expires
+                    break
+                data = _maybe_json(text)
+                error = data.get("error") if isinstance(data, dict) else None
+                raise StationError(f"{name} refused: {error or text}")
+            data = _json(reply.ok.payload.to_string(), key)
+            if not isinstance(data, dict) or not isinstance(data.get("ok"), bool):
+                raise StationError(f"{key}: reply without a boolean 'ok': {data!r}")
+            if not data["ok"]:
+                raise StationError(f"{name} refused: {data.get('error', 'no error text')}")
+            return data
+        raise StationError(
+            f"no reply on {key} within {self.reply_timeout_s:g} s (is stationd running for "
+            f"station {self.station!r}?)"
+        )
+
+    def require_alive(self) -> None:
+        """StationError unless the daemon's liveliness token `station/<id>/alive` is present."""
+        key = f"{self.base}/alive"
+        for reply in self.session.liveliness().get(key, timeout=self.reply_timeout_s):
+            if reply.ok is not None:
+                return
+        raise StationError(f"station {self.station!r} is not running (no liveliness token {key})")
+
+    def history(self, selector: str, timeout_s: float | None = None) -> list[dict[str, Any]]:
+        """Every reply to a history query (`history/results/<body_id>` or `.../**`).
+
+        The daemon answers on keys below the query (`.../<body_id>/<result_id>`), so the query
+        accepts replies on any key.
+        """
+        key = f"{self.base}/history/{selector}"
+        out: list[dict[str, Any]] = []
+        replies = self.session.get(
+            key,
+            timeout=timeout_s or self.reply_timeout_s,
+            accept_replies=zenoh.ReplyKeyExpr.ANY,
+            consolidation=zenoh.ConsolidationMode.NONE,
+        )
+        for reply in replies:
+            if reply.ok is None:
+                text = reply.err.payload.to_string()
+                if text == "Timeout":
+                    raise StationError(
+                        f"{key}: history incomplete after {timeout_s or self.reply_timeout_s:g} s "
+                        f"({len(out)} replies)"
+                    )
+                raise StationError(f"{key}: {text}")
+            data = _json(reply.ok.payload.to_string(), str(reply.ok.key_expr))
+            if not isinstance(data, dict):
+                raise StationError(f"{reply.ok.key_expr}: expected a JSON object")
+            out.append(data)
+        return out
+
+    def subscribe(self, *suffixes: str) -> queue.Queue[tuple[str, str]]:
+        """Publications on `station/<id>/<suffix>` (key expressions) as (key, text), in order.
+
+        One subscriber on `station/<id>/**`: zenoh-python runs each subscriber's callback on
+        its own thread, so samples of separate subscribers can overtake each other (a result
+        before the last progress). The callback only filters and enqueues; it never blocks.
+        """
+        q: queue.Queue[tuple[str, str]] = queue.Queue()
+        wanted = [zenoh.KeyExpr(f"{self.base}/{suffix}") for suffix in suffixes]
+
+        def on_sample(sample: zenoh.Sample) -> None:
+            if any(k.intersects(sample.key_expr) for k in wanted):
+                q.put_nowait((str(sample.key_expr), sample.payload.to_string()))
+
+        self._subscribers.append(self.session.declare_subscriber(f"{self.base}/**", on_sample))
+        return q
+
+    def key_suffix(self, key: str) -> str:
+        """`station/<id>/results/X` -> `results/X`."""
+        return key[len(self.base) + 1 :] if key.startswith(self.base + "/") else key
+
+
+def _maybe_json(text: str) -> Any:
+    try:
+        return json.loads(text)
+    except json.JSONDecodeError:
+        return None
+
+
+def _json(text: str, where: str) -> Any:
+    try:
+        return json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise StationError(f"{where}: reply is not JSON ({exc})") from None

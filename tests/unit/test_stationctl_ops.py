@@ -1,0 +1,551 @@
+"""stationctl operator commands against a fake daemon that follows docs/zenoh-api.md.
+
+The fake is a Zenoh router session in-process on a free loopback port plus a client session
+with the daemon's queryables; its runs (a measurement cycle, a calibration with prompts) are
+played by a worker thread, never inside a Zenoh callback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import io
+import json
+import queue
+import socket
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+import pytest
+import zenoh
+
+from station.cli import stationctl
+from station.cli.connection import StationClient, StationError, station_id
+from station.cli.live import BarWriter
+from station.cli.render import progress_bar
+from station.zenoh_session import open_session
+
+STATION = "sim1"
+BASE = f"station/{STATION}"
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def feature(fid: int, status: str, dev: list[float] | None, dn: float | None, **kw: Any) -> dict:
+    kind = kw.get("kind", "hole")
+    return {
+        "id": fid,
+        "name": f"F{fid:03d}",
+        "kind": kind,
+        "robot": "r1",
+        "posture": fid,
+        "status": status,
+        "reason": kw.get("reason"),
+        "measured_w_mm": None if dev is None else [100.0 * fid + d for d in dev],
+        "nominal_w_mm": [100.0 * fid, 0.0, 0.0],
+        "deviation_w_mm": dev,
+        "deviation_normal_mm": dn,
+        "diameter_mm": 8.0 if kind == "hole" else None,
+        "tolerance_mm": 0.5,
+        "normal_tolerance_mm": 0.5,
+        "calibration": {"method": "posture", "id": 3},
+        "quality": {},
+    }
+
+
+def result(cycle: int, body: str, finished: str, features: list[dict]) -> dict:
+    statuses = {f["status"] for f in features}
+    verdict = "NOK" if "NOK" in statuses else "INCOMPLETE" if "NOT_MEASURED" in statuses else "OK"
+    return {
+        "schema": 1,
+        "result_id": f"{STATION}-{cycle:06d}-{body}",
+        "station": STATION,
+        "cycle": cycle,
+        "body_id": body,
+        "started": finished.replace(":41", ":00"),
+        "finished": finished,
+        "verdict": verdict,
+        "features": features,
+    }
+
+
+class FakeDaemon:
+    """Queryables and publications of docs/zenoh-api.md with scripted runs."""
+
+    def __init__(self, endpoint: str) -> None:
+        self.router = open_session("router", listen=[endpoint])
+        self.session = open_session("client", connect=[endpoint])
+        self.jobs: queue.Queue = queue.Queue()
+        self.acks: queue.Queue = queue.Queue()
+        self.ack_prompted = threading.Event()
+        self.held: list[zenoh.Query] = []
+        self.received: list[tuple[str, Any]] = []
+        self.state = "idle"
+        self.cycle = 6
+        self.run_id: str | None = None
+        self.store = [
+            result(4, "WSM1", "2026-12-13T03:10:41.000Z", [feature(1, "OK", [0.1, 0, 0], 0.1)]),
+            result(5, "WSM2", "2026-12-13T03:20:41.000Z", [feature(1, "NOK", [0.6, 0, 0], 0.6)]),
+        ]
+        self.decls = [
+            self.session.declare_queryable(f"{BASE}/cmd/*", self._on_cmd, complete=True),
+            self.session.declare_queryable(
+                f"{BASE}/history/results/**", self._on_history, complete=True
+            ),
+        ]
+        self.token = self.session.liveliness().declare_token(f"{BASE}/alive")
+        self.worker = threading.Thread(target=self._work, daemon=True)
+        self.worker.start()
+
+    def close(self) -> None:
+        self.jobs.put(None)
+        self.worker.join(timeout=5)
+        self.held.clear()
+        self.session.close()
+        self.router.close()
+
+    # -- callbacks (Zenoh threads: reply and enqueue, never wait) --
+    def _reply(self, query: zenoh.Query, **fields: Any) -> None:
+        query.reply(query.key_expr, json.dumps({"schema": 1, **fields}))
+
+    def _on_cmd(self, query: zenoh.Query) -> None:
+        name = str(query.key_expr).rsplit("/", 1)[1]
+        payload = json.loads(query.payload.to_string()) if query.payload else {}
+        self.received.append((name, payload))
+        if name == "status":
+            self._reply(query, ok=True, **self.status())
+        elif name == "measure":
+            body = payload.get("body_id", "PLC0001")
+            if not body.replace("-", "").replace("_", "").isalnum():
+                self._reply(query, ok=False, error=f"body_id: not a safe key chunk: {body!r}")
+                return
+            if self.state != "idle":
+                self._reply(query, ok=False, error=f"measure is not accepted in state {self.state}")
+                return
+            self.cycle += 1
+            self.state = "waiting_for_body"
+            self._reply(query, ok=True, cycle=self.cycle)
+            self.jobs.put(("measure", self.cycle, body))
+        elif name == "calibrate":
+            unknown = [r for r in payload.get("robots", []) if r not in ("r1", "r2", "r3", "r4")]
+            if unknown:
+                self._reply(query, ok=False, error=f"robots: unknown robot {unknown[0]!r}")
+                return
+            self.run_id = "cal-0001"
+            self.state = "calibrating"
+            self._reply(query, ok=True, run_id=self.run_id)
+            self.jobs.put(("calibrate", payload["robots"]))
+        elif name == "ack":
+            if payload.get("run_id") != self.run_id:
+                self._reply(query, ok=False, error=f"run_id: no run {payload.get('run_id')!r}")
+                return
+            self.acks.put(payload["seq"])
+            self._reply(query, ok=True, acked=payload["seq"])
+        elif name == "hold":  # never answered (the query is dropped at close)
+            self.held.append(query)
+        else:
+            query.reply_err(json.dumps({"schema": 1, "ok": False, "error": f"{name}: unknown"}))
+
+    def _on_history(self, query: zenoh.Query) -> None:
+        chunks = str(query.key_expr).split("/")
+        body = chunks[4] if len(chunks) > 4 and chunks[4] != "**" else None
+        for r in reversed(self.store):
+            if body is None or r["body_id"] == body:
+                key = f"{BASE}/history/results/{r['body_id']}/{r['result_id']}"
+                query.reply(key, json.dumps(r))
+
+    def status(self) -> dict[str, Any]:
+        return {
+            "state": self.state,
+            "reason": "",
+            "cycle": self.cycle,
+            "run_id": self.run_id,
+            "prompt": None,
+            "devices": {
+                "tracker": "ok",
+                "plc": {
+                    "device": "plc",
+                    "connected": True,
+                    "timeouts": 3,
+                    "reconnects": 0,
+                    "last_error": "reply timeout",
+                    "last_ok_monotonic_s": 12.5,
+                },
+                "joints": {"connected": False, "extra": {"frames": 12, "bus_errors": 0}},
+            },
+            "calibrations": {"r1": {"id": 3, "method": "posture"}, "r2": None},
+        }
+
+    # -- the worker plays the runs --
+    def publish(self, suffix: str, payload: dict[str, Any]) -> None:
+        self.session.put(f"{BASE}/{suffix}", json.dumps({"schema": 1, **payload}))
+
+    def to(self, state: str, reason: str = "") -> None:
+        self.state = state
+        self.publish("state", {"state": state, "reason": reason, "t": "2026-12-13T04:00:00Z"})
+
+    def _work(self) -> None:
+        while (job := self.jobs.get()) is not None:
+            if job[0] == "measure":
+                self._measure(*job[1:])
+            else:
+                self._calibrate(*job[1:])
+
+    def _measure(self, cycle: int, body: str) -> None:
+        self.to("waiting_for_body")
+        self.to("measuring")
+        feats = [
+            feature(1, "OK", [0.1, -0.05, 0.02], 0.08),
+            feature(2, "NOK", [0.7, 0.0, 0.1], 0.65),
+            feature(3, "NOT_MEASURED", None, None, kind="surface", reason="tracker: beam broken"),
+        ]
+        for done, f in enumerate(feats, start=1):
+            self.publish(
+                "progress",
+                {
+                    "kind": "feature",
+                    "cycle": cycle,
+                    "body_id": body,
+                    "done": done,
+                    "total": 3,
+                    "feature": f,
+                },
+            )
+        r = result(cycle, body, "2026-12-13T04:00:41.000Z", feats)
+        self.store.append(r)
+        self.publish(f"results/{body}", r)
+        self.to("idle")
+
+    def _calibrate(self, robots: list[str]) -> None:
+        self.to("calibrating", "posture")
+        prompts = [
+            {"step": "fiducials", "text": "Place the SMR in fiducial nest 1", "expects": "ack"},
+            {
+                "step": "r1.plate",
+                "text": "Probe sphere S1 with 12 points",
+                "expects": "points",
+                "instrument": "arm",
+                "points": 12,
+            },
+            {"step": "r1.target", "text": "Mount the target on r1", "expects": "ack"},
+        ]
+        for seq, p in enumerate(prompts, start=1):
+            self.publish(
+                "prompt",
+                {
+                    "run_id": self.run_id,
+                    "seq": seq,
+                    "action": {},
+                    "instrument": None,
+                    "points": None,
+                    "attempt": 1,
+                    "redo_reason": None,
+                    **p,
+                },
+            )
+            if p["expects"] == "ack":
+                self.ack_prompted.set()
+                try:
+                    got = self.acks.get(timeout=5)
+                except queue.Empty:
+                    self.to("fault", f"no ack for prompt {seq}")
+                    return
+                assert got == seq
+            self.publish(
+                "progress",
+                {
+                    "kind": "calibration",
+                    "run_id": self.run_id,
+                    "event": {"t": "x", "kind": "result", "step": p["step"], "rms_mm": 0.012},
+                },
+            )
+        for robot in robots:
+            self.publish(
+                f"calibration/{robot}",
+                {
+                    "robot": robot,
+                    "calibration": {"id": 9, "method": "posture", "versions": {robot: 2}},
+                },
+            )
+        self.to("idle")
+
+
+@pytest.fixture(scope="module")
+def daemon():
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    fake = FakeDaemon(endpoint)
+    fake.endpoint = endpoint
+    # the queryables' declarations reach the router asynchronously: wait until they answer
+    probe = open_session("client", connect=[endpoint])
+    deadline = time.monotonic() + 5
+    while not list(probe.get(f"{BASE}/cmd/status", payload="{}", timeout=1)):
+        assert time.monotonic() < deadline, "fake daemon not reachable"
+        time.sleep(0.05)
+    probe.close()
+    fake.received.clear()
+    yield fake
+    fake.close()
+
+
+def ctl(daemon: FakeDaemon, *argv: str) -> int:
+    return stationctl.main([argv[0], "--connect", daemon.endpoint, "--station", STATION, *argv[1:]])
+
+
+def test_status(daemon, capsys):
+    assert ctl(daemon, "status") == 0
+    out = capsys.readouterr().out
+    assert "station sim1: idle" in out
+    assert "tracker  ok" in out
+    assert "plc      connected timeouts=3 last_error=reply timeout" in out
+    assert "joints   DISCONNECTED extra=frames:12" in out
+    assert "r2  none" in out
+    assert ctl(daemon, "status", "--json") == 0
+    assert json.loads(capsys.readouterr().out)["devices"]["tracker"] == "ok"
+
+
+def test_measure_shows_progress_and_the_result_table(daemon, capsys):
+    assert ctl(daemon, "measure", "--body-id", "WSM9", "--timeout", "10") == 0
+    cap = capsys.readouterr()
+    # progress bar on stderr (not a tty here: one line per tenth)
+    assert "[##########....................] 1/3  F001 OK" in cap.err
+    assert "3/3  F003 NOT_MEASURED (tracker: beam broken)" in cap.err
+    assert ("measure", {"body_id": "WSM9"}) in daemon.received
+    assert "NOK  body WSM9  cycle 7  1 OK, 1 NOK, 1 NOT_MEASURED" in cap.out
+    row = next(line.split() for line in cap.out.splitlines() if line.startswith("2 "))
+    assert row == [
+        "2",
+        "F002",
+        "hole",
+        "r1",
+        "2",
+        "NOK",
+        "+0.700",
+        "+0.000",
+        "+0.100",
+        "+0.650",
+        "0.707",
+        "0.500",
+    ]
+    row = next(line.split() for line in cap.out.splitlines() if line.startswith("3 "))
+    assert row[5:] == [
+        "NOT_MEASURED",
+        "-",
+        "-",
+        "-",
+        "-",
+        "-",
+        "0.500",
+        "tracker:",
+        "beam",
+        "broken",
+    ]
+
+
+def test_measure_json_prints_only_the_result(daemon, capsys):
+    assert ctl(daemon, "measure", "--json") == 0
+    cap = capsys.readouterr()
+    payload = json.loads(cap.out)
+    assert payload["body_id"] == "PLC0001" and payload["cycle"] == 8
+    assert len(payload["features"]) == 3
+    assert cap.err == ""
+
+
+def test_calibrate_auto_ack(daemon, capsys):
+    n_before = len([c for c in daemon.received if c[0] == "ack"])
+    assert (
+        ctl(
+            daemon,
+            "calibrate",
+            "--method",
+            "posture",
+            "--robots",
+            "r1,r2",
+            "--auto-ack",
+            "--timeout",
+            "10",
+        )
+        == 0
+    )
+    out = capsys.readouterr().out
+    acks = [c for c in daemon.received if c[0] == "ack"][n_before:]
+    assert acks == [
+        ("ack", {"run_id": "cal-0001", "seq": 1}),
+        ("ack", {"run_id": "cal-0001", "seq": 3}),
+    ]
+    assert "[1] fiducials: Place the SMR in fiducial nest 1" in out
+    assert "[2] r1.plate: Probe sphere S1 with 12 points" in out
+    assert "(answered by the arm: 12 points)" in out
+    assert "r1.target: done rms_mm=0.012" in out
+    assert "r1: id=9 method=posture versions=r1:2" in out
+    assert "r2: id=9 method=posture versions=r2:2" in out
+
+
+class EnterAfterPrompt:
+    """stdin of an operator who presses Enter shortly after each "ack" prompt is published."""
+
+    def __init__(self, daemon: FakeDaemon, presses: int) -> None:
+        self.daemon, self.presses = daemon, presses
+
+    def __iter__(self):
+        for _ in range(self.presses):
+            if not self.daemon.ack_prompted.wait(5):
+                return
+            self.daemon.ack_prompted.clear()
+            time.sleep(0.3)  # the operator reads the prompt
+            yield "\n"
+
+
+def test_calibrate_acks_on_enter(daemon, capsys, monkeypatch):
+    daemon.ack_prompted.clear()  # set by an earlier run
+    monkeypatch.setattr("sys.stdin", EnterAfterPrompt(daemon, 2))
+    assert ctl(daemon, "calibrate", "--method", "posture", "--robots", "r1", "--timeout", "10") == 0
+    out = capsys.readouterr().out
+    assert out.count("press Enter when done") == 2
+    assert "acknowledged [1]" in out and "acknowledged [3]" in out
+    assert "r1: id=9 method=posture versions=r1:2" in out
+
+
+def test_calibrate_watch_leaves_the_acks_to_another_operator(daemon, capsys):
+    daemon.ack_prompted.clear()
+
+    def sim_operator() -> None:  # acknowledges inside the station, as the sim operator does
+        for seq in (1, 3):
+            assert daemon.ack_prompted.wait(5)
+            daemon.ack_prompted.clear()
+            daemon.acks.put(seq)
+
+    operator = threading.Thread(target=sim_operator)
+    operator.start()
+    n_before = len(daemon.received)
+    argv = ("calibrate", "--method", "posture", "--robots", "r4", "--watch", "--timeout", "10")
+    assert ctl(daemon, *argv) == 0
+    operator.join(5)
+    out = capsys.readouterr().out
+    assert not [c for c in daemon.received[n_before:] if c[0] == "ack"]
+    assert "press Enter" not in out and "[3] r1.target: Mount the target on r1" in out
+    assert "r4: id=9 method=posture versions=r4:2" in out
+
+
+def test_results_history(daemon, capsys):
+    assert ctl(daemon, "results", "--body-id", "WSM2", "--json") == 0
+    payload = json.loads(capsys.readouterr().out)
+    assert [r["result_id"] for r in payload] == ["sim1-000005-WSM2"]
+    assert ctl(daemon, "results", "--limit", "2") == 0
+    lines = capsys.readouterr().out.strip().splitlines()
+    assert len(lines) == 2 and "cycle 8" in lines[0]  # newest first
+
+
+def test_export_from_history(daemon, tmp_path, capsys):
+    out = tmp_path / "r.csv"
+    assert ctl(daemon, "export", "--format", "csv", "--body-id", "WSM1", "--out", str(out)) == 0
+    rows = out.read_text().splitlines()
+    assert rows[0].startswith("result_id,station,cycle,body_id")
+    assert len(rows) == 2 and rows[1].startswith("sim1-000004-WSM1,sim1,4,WSM1")
+    dfq = tmp_path / "r.dfq"
+    assert ctl(daemon, "export", "--format", "dfq", "--body-id", "WSM2", "--out", str(dfq)) == 0
+    text = dfq.read_bytes().decode()
+    assert text.startswith("K0100 4\r\nK1001 sim1\r\n")
+    assert "K0001/1 0.6000\r\nK0002/1 0\r\nK0004/1 13.12.2026/03:20:41\r\nK0014/1 WSM2\r\n" in text
+    js = tmp_path / "r.json"
+    assert ctl(daemon, "export", "--format", "json", "--out", str(js)) == 0
+    ids = [r["result_id"] for r in json.loads(js.read_text())["results"]]
+    assert ids == sorted(ids)  # oldest first
+    assert "results written to" in capsys.readouterr().out
+    assert ctl(daemon, "export", "--format", "csv", "--out", str(tmp_path / "no" / "x.csv")) == 1
+    assert "--out" in capsys.readouterr().err
+
+
+def test_error_replies_exit_1(daemon, capsys):
+    assert ctl(daemon, "calibrate", "--method", "posture", "--robots", "r1,r9") == 1
+    assert "calibrate refused: robots: unknown robot 'r9'" in capsys.readouterr().err
+    assert ctl(daemon, "measure", "--body-id", "bad.id") == 1
+    assert "body_id: not a safe key chunk" in capsys.readouterr().err
+    assert ctl(daemon, "abort") == 1  # the fake answers abort with reply_err
+    assert "abort refused: abort: unknown" in capsys.readouterr().err
+
+
+def test_no_station_and_no_router(daemon, capsys):
+    assert (
+        stationctl.main(
+            [
+                "status",
+                "--connect",
+                daemon.endpoint,
+                "--station",
+                "nowhere",
+                "--reply-timeout",
+                "0.5",
+            ]
+        )
+        == 1
+    )
+    assert "no reply on station/nowhere/cmd/status" in capsys.readouterr().err
+    argv = [
+        "results",
+        "--connect",
+        daemon.endpoint,
+        "--station",
+        "nowhere",
+        "--reply-timeout",
+        "0.5",
+    ]
+    assert stationctl.main(argv) == 1
+    assert "station 'nowhere' is not running" in capsys.readouterr().err
+    assert stationctl.main(["status", "--connect", f"tcp/127.0.0.1:{free_port()}"]) == 1
+    assert "cannot open a Zenoh session" in capsys.readouterr().err
+
+
+def test_silent_daemon_times_out(daemon):
+    args = argparse.Namespace(
+        station=STATION, connect=[daemon.endpoint], zenoh_config=None, reply_timeout=0.3
+    )
+    with StationClient(args) as client, pytest.raises(StationError, match=r"no reply .* 0\.3 s"):
+        client.command("hold")
+
+
+def test_bad_history_body_id_is_a_usage_error(daemon, capsys):
+    with pytest.raises(SystemExit):
+        ctl(daemon, "results", "--body-id", "a/**")
+    assert "expected 1-64 letters" in capsys.readouterr().err
+
+
+def test_station_id_default(tmp_path):
+    args = argparse.Namespace(station=None)
+    assert station_id(args, ()) == "sim1"
+    cfg = tmp_path / "station.toml"
+    cfg.write_text('[station]\nid = "line4"\n')
+    assert station_id(args, (tmp_path / "missing.toml", cfg)) == "line4"
+    assert station_id(argparse.Namespace(station="x2"), (cfg,)) == "x2"
+    Path(cfg).write_text("[station]\n")
+    with pytest.raises(StationError, match=r"station\.id"):
+        station_id(args, (cfg,))
+    with pytest.raises(StationError, match="--station"):
+        station_id(argparse.Namespace(station="a/*"), ())
+
+
+def test_progress_bar_and_writer():
+    assert progress_bar(0, 4) == "[" + "." * 30 + "] 0/4"
+    assert progress_bar(3, 4, "F003 OK") == "[" + "#" * 22 + "." * 8 + "] 3/4  F003 OK"
+    assert progress_bar(5, 0) == "[" + "." * 30 + "] 5/0"
+
+    class Tty(io.StringIO):
+        def isatty(self) -> bool:
+            return True
+
+    tty = Tty()
+    bar = BarWriter(tty)
+    bar.update(1, 2, "F001 NOK")
+    bar.update(2, 2, "F2 OK")
+    bar.finish()
+    first, second = progress_bar(1, 2, "F001 NOK"), progress_bar(2, 2, "F2 OK")
+    assert tty.getvalue() == "\r" + first + "\r" + second.ljust(len(first)) + "\n"
+    pipe = io.StringIO()
+    bar = BarWriter(pipe)
+    for done in range(1, 70):
+        bar.update(done, 69, "")
+    assert len(pipe.getvalue().splitlines()) == 11  # the first update, then one per tenth
