@@ -134,9 +134,10 @@ class SimCell:
             await controller.start()
             self.robots[name] = controller
             w.robot_at(name, np.radians(q0))
+            sensor = w.robot(name).sensor
             camera = SimCamera(
-                lambda name=name: w.render(name),
-                SimCameraConfig(time_scale=scale, render_in_thread=False),
+                lambda exposure_us, name=name: w.render(name, exposure_us),
+                SimCameraConfig(exposure_us=int(sensor.exposure.exposure_us), time_scale=scale),
             )
             await camera.start()
             self.cameras[name] = camera

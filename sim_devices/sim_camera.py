@@ -48,11 +48,11 @@ class SimCameraConfig:
 
 
 class SimCamera:
-    """Serve `render() -> uint8 (H, W)` frames on host:port (0 picks a free port; see `port`)."""
+    """Serve `render(exposure_us) -> uint8 (H, W)` on host:port (0: a free port, see `port`)."""
 
     def __init__(
         self,
-        render: Callable[[], np.ndarray],
+        render: Callable[[float], np.ndarray],
         config: SimCameraConfig | None = None,
         host: str = "127.0.0.1",
         port: int = 0,
@@ -122,9 +122,9 @@ class SimCamera:
             await asyncio.sleep(delay)
         try:
             if self.config.render_in_thread:
-                rendered = await asyncio.to_thread(self.render)
+                rendered = await asyncio.to_thread(self.render, self.exposure_us)
             else:
-                rendered = self.render()
+                rendered = self.render(self.exposure_us)
             image = np.ascontiguousarray(rendered, dtype=np.uint8)
         except Exception as exc:  # a renderer failure is a camera fault, not a server crash
             log.exception("sim camera render failed")

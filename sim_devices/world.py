@@ -389,8 +389,8 @@ class World:
                 best, best_off = f, off
         return best
 
-    def render(self, name: str) -> np.ndarray:
-        """The image robot `name`'s sensor takes now (uint8, rows × columns)."""
+    def render(self, name: str, exposure_us: float | None = None) -> np.ndarray:
+        """The image robot `name`'s sensor takes now at `exposure_us` (uint8, rows × columns)."""
         r = self.robot(name)
         rng = self._rng(f"camera-{name}")
         H_s_w = invert(self.H_w_s(name))
@@ -399,24 +399,32 @@ class World:
             H_s_p = compose(H_s_w, self.H_w_p())
             centres = transform_points(H_s_p, np.array(sp.centers_p_mm))
             plate = compose(H_s_p, translation((0.0, 0.0, PLATE_SURFACE_Z_MM)))
-            return render_spheres(r.sensor, centres, sp.radius_mm, rng, H_s_plate=plate)
+            return render_spheres(
+                r.sensor, centres, sp.radius_mm, rng, H_s_plate=plate, exposure_us=exposure_us
+            )
         if self.target_at == ("stand", name):
             t = self.artefacts.target
             H_s_g = compose(H_s_w, self.H_w_g())
             centres = transform_points(H_s_g, np.array(t.spheres_g_mm))
             plate = compose(H_s_g, translation((0.0, 0.0, -t.sphere_radius_mm - 10.0)))
-            return render_spheres(r.sensor, centres, t.sphere_radius_mm, rng, H_s_plate=plate)
+            return render_spheres(
+                r.sensor, centres, t.sphere_radius_mm, rng, H_s_plate=plate, exposure_us=exposure_us
+            )
         feature = self.feature_in_view(name)
         if feature is None:
             # Nothing in the working range: the cell floor 2 m away.
-            return render_surface(r.sensor, translation((0.0, 0.0, 2000.0)) @ _facing(), rng)
+            return render_surface(
+                r.sensor, translation((0.0, 0.0, 2000.0)) @ _facing(), rng, exposure_us=exposure_us
+            )
         assert self.body is not None
         H_s_h = compose(
             H_s_w, _frame_at(self.body.centres_w_mm[feature.id], self.body.normals_w[feature.id])
         )
         if feature.kind == "hole":
-            return render_hole(r.sensor, H_s_h, self.body.diameters_mm[feature.id], rng)
-        return render_surface(r.sensor, H_s_h, rng)
+            return render_hole(
+                r.sensor, H_s_h, self.body.diameters_mm[feature.id], rng, exposure_us=exposure_us
+            )
+        return render_surface(r.sensor, H_s_h, rng, exposure_us=exposure_us)
 
 
 def _facing() -> np.ndarray:

@@ -108,12 +108,18 @@ class NetworkCamera(DeviceDriver):
         except (asyncio.IncompleteReadError, ConnectionError, OSError) as exc:
             self._link_lost(f"read: {exc!r}")
 
-    async def capture(self, timeout_s: float | None = None) -> Frame:
-        """One frame; DeviceReportedError(code CAMERA_FAULT or BAD_REQUEST) if the camera fails."""
-        async with self._lock:
-            return await self._exchange("capture", self._capture_once, timeout_s)
+    async def capture(
+        self, timeout_s: float | None = None, exposure_us: float | None = None
+    ) -> Frame:
+        """One frame; DeviceReportedError(code CAMERA_FAULT or BAD_REQUEST) if the camera fails.
 
-    async def _capture_once(self) -> Frame:
+        `exposure_us` is requested for this frame (None: the configured one, else the camera's).
+        """
+        exposure = round(exposure_us) if exposure_us else (self.config.exposure_us or 0)
+        async with self._lock:
+            return await self._exchange("capture", lambda: self._capture_once(exposure), timeout_s)
+
+    async def _capture_once(self, exposure_us: int) -> Frame:
         writer = self._writer
         if writer is None:
             raise Disconnected(self.name, "capture: not connected")
@@ -123,7 +129,7 @@ class NetworkCamera(DeviceDriver):
         self._pending[request_id] = future
         try:
             try:
-                writer.write(proto.encode_request(request_id, self.config.exposure_us or 0))
+                writer.write(proto.encode_request(request_id, exposure_us))
                 await writer.drain()
             except (ConnectionError, OSError) as exc:
                 raise Disconnected(self.name, f"write: {exc!r}") from exc

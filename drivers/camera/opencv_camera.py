@@ -100,6 +100,18 @@ class OpenCVCamera(DeviceDriver):
             self._health.extra["backend"] = cap.getBackendName()
             return cap
 
+    def _set_exposure(self, exposure_us: float) -> None:
+        """Request an exposure for the next frames; recorded only if the backend accepts it."""
+        with self._cv_lock:
+            cap = self._cap
+            if cap is None:
+                raise Disconnected(self.name, "capture: not open")
+            value = exposure_us / self.config.exposure_unit_us
+            if cap.set(cv2.CAP_PROP_EXPOSURE, float(value)):
+                self._exposure_us = cap.get(cv2.CAP_PROP_EXPOSURE) * self.config.exposure_unit_us
+            else:
+                self._health.extra.setdefault("properties", {})["exposure"] = False
+
     async def _close(self) -> None:
         cap, self._cap = self._cap, None
         if cap is not None:
@@ -110,7 +122,12 @@ class OpenCVCamera(DeviceDriver):
             cap.release()
 
     # -- capture --------------------------------------------------------------------------------
-    async def capture(self, timeout_s: float | None = None) -> Frame:
+    async def capture(
+        self, timeout_s: float | None = None, exposure_us: float | None = None
+    ) -> Frame:
+        """One frame; `exposure_us` sets CAP_PROP_EXPOSURE first where the backend supports it."""
+        if exposure_us is not None:
+            await asyncio.to_thread(self._set_exposure, exposure_us)
         return await self._exchange("capture", lambda: asyncio.to_thread(self._read), timeout_s)
 
     def _read(self) -> Frame:

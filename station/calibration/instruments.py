@@ -154,7 +154,9 @@ async def sensor_spheres(
 ) -> dict[str, np.ndarray]:
     """Sphere centres (S) seen by robot's sensor, named by matching the known layout."""
     try:
-        frame = await ins.cameras[robot].capture()
+        frame = await ins.cameras[robot].capture(
+            exposure_us=sensor.exposure.calibration_exposure_us
+        )
     except DeviceError as exc:
         raise CalibrationError(f"{step}: camera of {robot}: {exc}") from None
     ins.counts["images"] += 1

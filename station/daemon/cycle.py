@@ -56,7 +56,9 @@ async def _measure_posture(setup: RobotSetup, feature: Feature, cfg: CycleSectio
             t1 = time.perf_counter()
             joints = await setup.drivers.joints.next_joints(cfg.capture_timeout_s)
             t2 = time.perf_counter()
-            frame = await setup.drivers.camera.capture(cfg.capture_timeout_s)
+            frame = await setup.drivers.camera.capture(
+                cfg.capture_timeout_s, setup.sensor.exposure.exposure_us
+            )
             t3 = time.perf_counter()
             H_w_s = setup.poses(feature.posture, joints.q_rad)
             result = await asyncio.to_thread(

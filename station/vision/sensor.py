@@ -102,6 +102,9 @@ class ExposureSection(StrictModel):
     """
 
     exposure_us: float = Field(gt=0)
+    calibration_exposure_us: float = Field(
+        default=250.0, gt=0, description="for the white calibration spheres (they clip sooner)"
+    )
     laser_peak_dn: float = Field(ge=0)
     ring_light_dn: float = Field(ge=0)
     dark_dn: float = Field(ge=0, le=64)

@@ -114,7 +114,7 @@ class Renderer:
         self.k = 0
         self.fail = False
 
-    def __call__(self) -> np.ndarray:
+    def __call__(self, exposure_us: float | None = None) -> np.ndarray:
         if self.fail:
             raise RuntimeError("scene not loaded")
         self.k += 1
