@@ -23,7 +23,7 @@ from harness import BenchStation, feature_errors
 async def run(bodies: int) -> dict[str, float]:
     async with BenchStation(time_scale=0.001, bodies=bodies) as st:
         robots = [r.name for r in st.config.robots]
-        record, seconds = await st.calibrate_method1(robots)
+        record, seconds = await st.calibrate("posture", robots)
         posture_errors = []
         for robot in robots:
             posture_errors += list((await st.posture_errors(record, robot)).values())

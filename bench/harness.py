@@ -22,8 +22,9 @@ import numpy as np
 from sim_devices.cell import SimCell
 from station.calibration.artefact_config import load_artefacts
 from station.calibration.instruments import Instruments
-from station.calibration.method1_procedure import CellData, calibrate_method1
+from station.calibration.method1_procedure import CellData
 from station.calibration.procedure import Procedure, Prompt
+from station.calibration.runner import run_calibration
 from station.config import load_station_config
 from station.daemon.cycle import RobotSetup, finish_body, run_cycle
 from station.daemon.devices import build_drivers
@@ -120,12 +121,12 @@ class BenchStation:
             motion={r: d.motion for r, d in self.drivers.robots.items()},
         )
 
-    async def calibrate_method1(self, robots: list[str]) -> tuple[dict[str, Any], float]:
-        """Run and store method 1; returns (record, wall seconds)."""
+    async def calibrate(self, method: str, robots: list[str]) -> tuple[dict[str, Any], float]:
+        """Run and store (active) a calibration; returns (record, wall seconds)."""
         t0 = time.perf_counter()
-        proc = Procedure("bench-m1", WorldOperator(self.cell))
-        record = await calibrate_method1(proc, self.instruments(), self.cell_data, robots)
-        self.calibrations.add("posture", robots, record)
+        proc = Procedure(f"bench-{method}", WorldOperator(self.cell))
+        record = await run_calibration(method, proc, self.instruments(), self.cell_data, robots)
+        self.calibrations.add(method, robots, record)
         return record, time.perf_counter() - t0
 
     def setups(self, robots: list[str] | None = None) -> dict[str, RobotSetup]:

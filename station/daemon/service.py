@@ -20,8 +20,9 @@ from drivers.plc.registers import StationState
 from station.calibration.artefact_config import load_artefacts
 from station.calibration.errors import CalibrationError
 from station.calibration.instruments import Instruments
-from station.calibration.method1_procedure import CellData, calibrate_method1
+from station.calibration.method1_procedure import CellData
 from station.calibration.procedure import Procedure, Prompt, jsonable
+from station.calibration.runner import METHODS, run_calibration
 from station.clock import utc_now
 from station.config import StationConfig, load_station_config
 from station.daemon.api import AckCommand, CalibrateCommand, Command, MeasureCommand, StationApi
@@ -39,7 +40,6 @@ from station.zenoh_session import open_session
 log = logging.getLogger(__name__)
 RECONNECT_PERIOD_S = 2.0
 OUTBOX_PERIOD_S = 2.0
-SUPPORTED_METHODS = ("posture",)
 
 
 @dataclass
@@ -305,10 +305,10 @@ class StationDaemon:
         unknown = [r for r in command.robots if r not in names]
         if unknown:
             raise ValueError(f"robots: unknown robot(s) {unknown} (station has {names})")
-        if command.method not in SUPPORTED_METHODS:
+        if command.method not in METHODS:
             raise ValueError(
                 f"method: {command.method!r} is not available in this build "
-                f"(available: {', '.join(SUPPORTED_METHODS)})"
+                f"(available: {', '.join(METHODS)})"
             )
         self.run_id = f"cal-{utc_now().replace(':', '').replace('.', '')}"
         self._to(State.CALIBRATING, f"{command.method} {','.join(command.robots)}")
@@ -340,7 +340,7 @@ class StationDaemon:
             },
         )
         try:
-            record = await calibrate_method1(proc, ins, cell, robots)
+            record = await run_calibration(method, proc, ins, cell, robots)
             stored = self.calibrations.add(method, robots, record)
             for robot in robots:
                 if self.api is not None:
