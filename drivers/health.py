@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 
 
 @dataclass
@@ -33,4 +33,7 @@ class Health:
         self.last_error = message
 
     def as_dict(self) -> dict[str, object]:
-        return asdict(self)
+        """A plain copy for status reports (the `extra` table copied one level deep)."""
+        d = dict(self.__dict__)
+        d["extra"] = dict(self.extra)
+        return d

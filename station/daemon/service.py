@@ -238,10 +238,8 @@ class StationDaemon:
         raise ValueError(f"unknown command {name}")
 
     def status(self) -> dict[str, Any]:
-        active = {}
-        for robot in self.config.robots:
-            record = self.calibrations.active(robot.name)
-            active[robot.name] = None if record is None else record.summary()
+        summaries = self.calibrations.active_summaries()
+        active = {robot.name: summaries.get(robot.name) for robot in self.config.robots}
         return {
             "station": self.id,
             "state": str(self.sm.state),

@@ -178,6 +178,25 @@ class CalibrationStore:
             cid, method, tuple(json.loads(robots)), versions, created, version, json.loads(text)
         )
 
+    def active_summaries(self) -> dict[str, dict[str, Any]]:
+        """Robot -> summary of its active calibration, without reading the records' data."""
+        rows = self._conn.execute(
+            "SELECT a.robot, c.id, c.method, c.robots, c.created_utc, c.software_version, "
+            "cr.version FROM active a JOIN calibrations c ON c.id = a.calibration_id "
+            "JOIN calibration_robots cr ON cr.calibration_id = c.id AND cr.robot = a.robot"
+        ).fetchall()
+        return {
+            robot: {
+                "id": cid,
+                "method": method,
+                "robots": json.loads(robots),
+                "version": version,
+                "created_utc": created,
+                "software_version": sw,
+            }
+            for robot, cid, method, robots, created, sw, version in rows
+        }
+
     def active(self, robot: str) -> CalibrationRecord | None:
         """The active calibration of `robot`, or None."""
         row = self._conn.execute(
