@@ -1,0 +1,169 @@
+"""stationd on the simulated station: command round trip, overhead per posture, latency, memory.
+
+Run: .venv/bin/python bench/bench_daemon.py [--bodies N] [--json PATH]
+
+Router, station-sim and stationd run as separate processes on 127.0.0.1 (station/tools/launch).
+Keys:
+- start_to_ready_s: stationd spawned until its status query answers (median of 3 starts);
+- cmd_roundtrip_median_ms: `cmd/status` queries, median of 300; beside it
+  baseline_query_roundtrip_median_ms: a bare zenoh-python queryable (its own process, a constant
+  reply) through the same Python router, same run;
+- overhead_per_posture_median_ms: per posture, what the station adds to the robot's motion and
+  the camera's exposure and transfer (joint read, vision, transform, compare), median over all
+  postures; overhead_cycle_per_posture_ms: the cycle's wall time minus the slowest robot's motion
+  and capture time, per posture of that robot (the station's share incl. scheduling);
+  daemon_cpu_per_posture_ms: stationd's CPU time over a cycle per posture (what the station
+  needs when it does not share two cores with the simulator's renderer);
+- result_publish_latency_ms: from the result being complete (its `finished` time) to a
+  subscriber receiving it (commit to SQLite first), median over the bodies;
+- rss_mb: stationd's resident memory after the cycles.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from datetime import UTC, datetime
+from pathlib import Path
+
+import numpy as np
+from common import parser, report
+
+from station.tools.launch import Stack
+
+BASELINE = """
+import sys, time, zenoh
+from station.zenoh_session import open_session
+s = open_session(connect=[sys.argv[1]])
+q = s.declare_queryable("bench/baseline", lambda q: q.reply("bench/baseline", b'{"ok": true}'))
+print("ready", flush=True)
+sys.stdin.read()
+q.undeclare()
+s.close()
+"""
+
+
+def roundtrips_ms(session, key: str, n: int) -> list[float]:
+    out = []
+    for _ in range(n):
+        t0 = time.perf_counter()
+        replies = list(session.get(key, payload=b"{}", timeout=5.0))
+        out.append(1e3 * (time.perf_counter() - t0))
+        assert replies and replies[0].ok is not None
+    return out
+
+
+def rss_mb(pid: int) -> float:
+    for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+        if line.startswith("VmRSS:"):
+            return int(line.split()[1]) / 1024
+    raise RuntimeError("no VmRSS")
+
+
+def cpu_s(pid: int) -> float:
+    """User + system CPU seconds of a process so far."""
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def parse_utc(text: str) -> float:
+    """Seconds since the epoch of a station timestamp (UTC, ms)."""
+    return datetime.strptime(text, "%Y-%m-%dT%H:%M:%S.%fZ").replace(tzinfo=UTC).timestamp()
+
+
+def main() -> None:
+    p = parser(__doc__)
+    p.add_argument("--bodies", type=int, default=2)
+    args = p.parse_args()
+    work = Path(tempfile.mkdtemp(prefix="bench-daemon-"))
+    stack = Stack(work, time_scale=0.01, bodies=args.bodies)
+    figures: dict[str, float] = {}
+    try:
+        stack.start()
+        starts = []
+        for _ in range(3):
+            stack.procs["stationd"].terminate()
+            stack.procs["stationd"].wait(15)
+            t0 = time.perf_counter()
+            stack.start_daemon()
+            starts.append(time.perf_counter() - t0)
+        figures["start_to_ready_s"] = float(np.median(starts))
+        baseline = subprocess.Popen(
+            [sys.executable, "-c", BASELINE, stack.endpoint],
+            env=stack.env,
+            stdin=subprocess.PIPE,
+            stdout=subprocess.PIPE,
+            text=True,
+        )
+        assert baseline.stdout.readline().strip() == "ready"
+        time.sleep(0.5)
+        roundtrips_ms(stack.session, "station/sim1/cmd/status", 20)  # warm-up
+        figures["cmd_roundtrip_median_ms"] = float(
+            np.median(roundtrips_ms(stack.session, "station/sim1/cmd/status", 300))
+        )
+        roundtrips_ms(stack.session, "bench/baseline", 20)
+        figures["baseline_query_roundtrip_median_ms"] = float(
+            np.median(roundtrips_ms(stack.session, "bench/baseline", 300))
+        )
+        baseline.stdin.close()
+        try:
+            baseline.wait(10)
+        except subprocess.TimeoutExpired:
+            baseline.kill()
+
+        assert stack.query("calibrate", {"method": "posture", "robots": ["r1", "r2", "r3", "r4"]})[
+            "ok"
+        ]
+        stack.wait_state("idle", 600)
+        received: list[tuple[float, dict]] = []
+        lock = threading.Lock()
+
+        def on_result(sample) -> None:
+            with lock:
+                received.append((time.time(), json.loads(sample.payload.to_string())))
+
+        sub = stack.session.declare_subscriber("station/sim1/results/**", on_result)
+        per_posture, cycle_share, cpu_share = [], [], []
+        pid = stack.procs["stationd"].pid
+        for _ in range(args.bodies):
+            cpu0 = cpu_s(pid)
+            t0 = time.perf_counter()
+            assert stack.query("measure")["ok"]
+            stack.wait_state("measuring", 60)
+            stack.wait_state("idle", 600)
+            wall = time.perf_counter() - t0
+            time.sleep(0.2)
+            _, result = received[-1]
+            timed = [f for f in result["features"] if "timing_ms" in f]
+            per_posture += [f["timing_ms"]["joints"] + f["timing_ms"]["vision"] for f in timed]
+            by_robot: dict[str, list[dict]] = {}
+            for f in timed:
+                by_robot.setdefault(f["robot"], []).append(f["timing_ms"])
+            slowest = max(
+                by_robot.values(), key=lambda ts: sum(t["move"] + t["capture"] for t in ts)
+            )
+            busy_s = sum(t["move"] + t["capture"] for t in slowest) / 1e3
+            cycle_s = parse_utc(result["finished"]) - parse_utc(result["started"])
+            cycle_share.append(1e3 * (cycle_s - busy_s) / len(slowest))
+            cpu_share.append(1e3 * (cpu_s(pid) - cpu0) / len(timed))
+            figures.setdefault("cycle_wall_s_first_body", wall)
+        sub.undeclare()
+        figures["overhead_per_posture_median_ms"] = float(np.median(per_posture))
+        figures["overhead_cycle_per_posture_ms"] = float(np.median(cycle_share))
+        figures["daemon_cpu_per_posture_ms"] = float(np.median(cpu_share))
+        figures["result_publish_latency_ms"] = float(
+            np.median([1e3 * (t - parse_utc(r["finished"])) for t, r in received])
+        )
+        figures["rss_mb"] = rss_mb(stack.procs["stationd"].pid)
+    finally:
+        stack.stop()
+    report("bench_daemon (router, station-sim, stationd as processes)", figures, args.json)
+
+
+if __name__ == "__main__":
+    main()
