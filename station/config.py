@@ -10,10 +10,17 @@ from __future__ import annotations
 import json
 import tomllib
 from pathlib import Path
-from typing import Any, Literal, TypeVar
+from typing import Annotated, Any, Literal, TypeVar
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
+from pydantic import (
+    AfterValidator,
+    BaseModel,
+    ConfigDict,
+    Field,
+    ValidationError,
+    field_validator,
+)
 
 from station.geometry import from_rpy
 
@@ -33,6 +40,17 @@ _EXPECTED = {
     "model_type": "a table",
     "finite_number": "a finite number",
 }
+
+
+def _unit_vector(n: tuple[float, float, float]) -> tuple[float, float, float]:
+    norm = float(np.linalg.norm(n))
+    if not np.isfinite(norm) or abs(norm - 1.0) > 1e-3:
+        raise ValueError(f"expected a unit vector, got length {norm:.6g}")
+    return (float(n[0]) / norm, float(n[1]) / norm, float(n[2]) / norm)
+
+
+UnitVector = Annotated[tuple[float, float, float], AfterValidator(_unit_vector)]
+"""A direction in a config file: must have length 1 (±0.1 %), stored normalised."""
 
 
 class ConfigError(ValueError):

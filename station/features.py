@@ -12,9 +12,9 @@ from pathlib import Path
 from typing import Literal
 
 import numpy as np
-from pydantic import Field, field_validator, model_validator
+from pydantic import Field, model_validator
 
-from station.config import StrictModel, load_toml_model
+from station.config import StrictModel, UnitVector, load_toml_model
 
 
 class Feature(StrictModel):
@@ -24,20 +24,12 @@ class Feature(StrictModel):
     name: str = Field(pattern=r"^[A-Za-z0-9_-]{1,32}$")
     kind: Literal["hole", "surface"]
     nominal_mm: tuple[float, float, float]
-    normal: tuple[float, float, float]
+    normal: UnitVector
     diameter_mm: float | None = Field(default=None, gt=0)
     tolerance_mm: float = Field(gt=0, description="± limit of the deviation (3D for holes)")
     normal_tolerance_mm: float = Field(gt=0, description="± limit along the normal")
     robot: str
     posture: int = Field(ge=1)
-
-    @field_validator("normal")
-    @classmethod
-    def _unit(cls, n: tuple[float, float, float]) -> tuple[float, float, float]:
-        norm = float(np.linalg.norm(n))
-        if not np.isfinite(norm) or abs(norm - 1.0) > 1e-3:
-            raise ValueError(f"expected a unit vector, got length {norm:.6g}")
-        return tuple(float(x) / norm for x in n)
 
     @model_validator(mode="after")
     def _diameter_for_holes(self) -> Feature:

@@ -23,6 +23,7 @@ from typing import Annotated, Literal
 from pydantic import Field, model_validator
 
 from station.config import ConfigError, StrictModel, load_toml_model, validate
+from station.toml_out import toml_value
 
 Number = Annotated[float, Field(strict=True, allow_inf_nan=False)]
 
@@ -90,31 +91,17 @@ def load_robot_config(path: str | Path) -> RobotModelConfig:
     return load_toml_model(path, RobotModelConfig)
 
 
-def _toml_value(value: object) -> str:
-    if isinstance(value, str):
-        return json.dumps(value)  # a JSON string literal is a valid TOML basic string
-    if isinstance(value, bool):
-        return "true" if value else "false"
-    if isinstance(value, int):
-        return str(value)
-    if isinstance(value, float):
-        return repr(value)  # shortest text that round-trips the float exactly
-    if isinstance(value, tuple | list):
-        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
-    raise TypeError(f"no TOML form for {type(value).__name__}")
-
-
 def robot_config_to_toml(config: RobotModelConfig, header: str = "") -> str:
     """TOML text of a robot model; `header` lines become leading comments."""
     lines = [f"# {line}" if line else "#" for line in header.splitlines()]
     lines += [f"schema_version = {config.schema_version}", "", "[robot]"]
-    lines += [f"{k} = {_toml_value(v)}" for k, v in config.robot.model_dump().items()]
+    lines += [f"{k} = {toml_value(v)}" for k, v in config.robot.model_dump().items()]
     for joint in config.joints:
         lines += ["", "[[joints]]"]
-        lines += [f"{k} = {_toml_value(v)}" for k, v in joint.model_dump().items()]
+        lines += [f"{k} = {toml_value(v)}" for k, v in joint.model_dump().items()]
     if config.tool is not None:
         lines += ["", "[tool]"]
-        lines += [f"{k} = {_toml_value(v)}" for k, v in config.tool.model_dump().items()]
+        lines += [f"{k} = {toml_value(v)}" for k, v in config.tool.model_dump().items()]
     return "\n".join(lines) + "\n"
 
 

@@ -10,9 +10,9 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
-from pydantic import Field, field_validator, model_validator
+from pydantic import Field, model_validator
 
-from station.config import StrictModel, load_toml_model
+from station.config import StrictModel, UnitVector, load_toml_model
 
 # A stripe must run within this angle of an image axis (the stripe finder scans rows and columns).
 MAX_STRIPE_AXIS_ANGLE_DEG = 30.0
@@ -47,16 +47,8 @@ class LaserPlane(StrictModel):
     """A laser sheet in S: points p with normal · p = offset_mm; `normal` is normalised on load."""
 
     name: str = Field(pattern=r"^[A-Za-z0-9_-]{1,16}$")
-    normal: tuple[float, float, float]
+    normal: UnitVector
     offset_mm: float
-
-    @field_validator("normal")
-    @classmethod
-    def _unit(cls, n: tuple[float, float, float]) -> tuple[float, float, float]:
-        norm = float(np.linalg.norm(n))
-        if not np.isfinite(norm) or abs(norm - 1.0) > 1e-3:
-            raise ValueError(f"expected a unit vector, got length {norm:.6g}")
-        return tuple(float(x) / norm for x in n)
 
     @model_validator(mode="after")
     def _not_through_camera(self) -> LaserPlane:
