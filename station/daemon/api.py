@@ -150,10 +150,7 @@ class StationApi:
 
     def _on_query(self, name: str, query: zenoh.Query) -> None:
         payload = query.payload.to_bytes() if query.payload is not None else None
-        self.loop.call_soon_threadsafe(self._spawn, name, query, payload)
-
-    def _spawn(self, name: str, query: zenoh.Query, payload: bytes | None) -> None:
-        self.loop.create_task(self._answer(name, query, payload))
+        asyncio.run_coroutine_threadsafe(self._answer(name, query, payload), self.loop)
 
     async def _answer(self, name: str, query: zenoh.Query, payload: bytes | None) -> None:
         key = f"{self.prefix}/cmd/{name}"
