@@ -12,8 +12,10 @@ Keys:
   the camera's exposure and transfer (joint read, vision, transform, compare), median over all
   postures; overhead_cycle_per_posture_ms: the cycle's wall time minus the slowest robot's motion
   and capture time, per posture of that robot (the station's share incl. scheduling);
-  daemon_cpu_per_posture_ms: stationd's CPU time over a cycle per posture (what the station
-  needs when it does not share two cores with the simulator's renderer);
+  daemon_idle_cpu_fraction: stationd's CPU share while idle (four CAN joint streams at 250 Hz
+  per axis, heartbeats, polling); daemon_cpu_per_posture_above_idle_ms: its CPU time over a
+  cycle above that idle load, per posture (what a posture costs the station when it does not
+  share two cores with the simulator's renderer);
 - result_publish_latency_ms: from the result being complete (its `finished` time) to a
   subscriber receiving it (commit to SQLite first), median over the bodies;
 - rss_mb: stationd's resident memory after the cycles.
@@ -130,6 +132,10 @@ def main() -> None:
         sub = stack.session.declare_subscriber("station/sim1/results/**", on_result)
         per_posture, cycle_share, cpu_share = [], [], []
         pid = stack.procs["stationd"].pid
+        idle0 = cpu_s(pid)
+        time.sleep(3.0)
+        idle_fraction = (cpu_s(pid) - idle0) / 3.0  # CAN streams, heartbeats, polling
+        figures["daemon_idle_cpu_fraction"] = idle_fraction
         for _ in range(args.bodies):
             cpu0 = cpu_s(pid)
             t0 = time.perf_counter()
@@ -150,12 +156,12 @@ def main() -> None:
             busy_s = sum(t["move"] + t["capture"] for t in slowest) / 1e3
             cycle_s = parse_utc(result["finished"]) - parse_utc(result["started"])
             cycle_share.append(1e3 * (cycle_s - busy_s) / len(slowest))
-            cpu_share.append(1e3 * (cpu_s(pid) - cpu0) / len(timed))
+            cpu_share.append(1e3 * (cpu_s(pid) - cpu0 - idle_fraction * wall) / len(timed))
             figures.setdefault("cycle_wall_s_first_body", wall)
         sub.undeclare()
         figures["overhead_per_posture_median_ms"] = float(np.median(per_posture))
         figures["overhead_cycle_per_posture_ms"] = float(np.median(cycle_share))
-        figures["daemon_cpu_per_posture_ms"] = float(np.median(cpu_share))
+        figures["daemon_cpu_per_posture_above_idle_ms"] = float(np.median(cpu_share))
         figures["result_publish_latency_ms"] = float(
             np.median([1e3 * (t - parse_utc(r["finished"])) for t, r in received])
         )
