@@ -21,6 +21,7 @@ from station.calibration.artefact_config import load_artefacts
 from station.calibration.errors import CalibrationError
 from station.calibration.instruments import Instruments
 from station.calibration.method1_procedure import CellData
+from station.calibration.method2_procedure import load_calibration_postures
 from station.calibration.procedure import Procedure, Prompt, jsonable
 from station.calibration.runner import METHODS, run_calibration
 from station.clock import utc_now
@@ -30,6 +31,7 @@ from station.daemon.cycle import RobotSetup, finish_body, run_cycle
 from station.daemon.devices import StationDrivers, build_drivers
 from station.daemon.poses import pose_source
 from station.features import load_features
+from station.kinematics import load_robot_model
 from station.sdnotify import Notifier
 from station.sequencer.states import CommandRefused, State, StateMachine
 from station.store.calibrations import CalibrationStore
@@ -93,6 +95,9 @@ class StationDaemon:
         self.features = load_features(base / self.config.features_file)
         self.artefacts = load_artefacts(base / self.config.artefacts_file)
         self.sensors = {r.name: load_sensor_model(base / r.sensor_file) for r in self.config.robots}
+        self.models = {r.name: load_robot_model(base / r.model_file) for r in self.config.robots}
+        cp_file = self.config.calibration_postures_file
+        self.calibration_postures = load_calibration_postures(base / cp_file) if cp_file else None
         state_dir = base / self.config.station.state_dir
         self.calibrations = CalibrationStore(state_dir / "calibrations.sqlite")
         self.results = ResultStore(state_dir / "results.sqlite")
@@ -232,8 +237,10 @@ class StationDaemon:
         if name == "abort":
             was = str(self.sm.state)
             self._to(State.ABORTING, "abort command")
-            if self.task is not None:
-                self.task.cancel()
+            if self.task is not None and not self.task.done():
+                self.task.cancel()  # its handler returns the state to idle
+            else:
+                self._to(State.IDLE, "abort: nothing was running")
             return {"aborted": was}
         raise ValueError(f"unknown command {name}")
 
@@ -328,6 +335,7 @@ class StationDaemon:
             arm=self.drivers.arm,
             cameras={r: d.camera for r, d in self.drivers.robots.items()},
             motion={r: d.motion for r, d in self.drivers.robots.items()},
+            joints={r: d.joints for r, d in self.drivers.robots.items()},
         )
         cell = CellData(
             self.artefacts,
@@ -336,6 +344,8 @@ class StationDaemon:
                 r.name: [f.posture for f in self.features.for_robot(r.name)]
                 for r in self.config.robots
             },
+            self.models,
+            self.calibration_postures,
         )
         try:
             record = await run_calibration(method, proc, ins, cell, robots)
