@@ -152,8 +152,11 @@ class Procedure:
         """Run `attempt` until it passes validation (no CalibrationError), at most max_attempts.
 
         Prompts issued inside carry the attempt number and the reason the last one failed.
+        Retries nest (a sphere probed inside the plate step): an inner retry keeps its own count
+        and gives the outer one its count back when it ends.
         """
-        self._attempt, self._reason = 1, None
+        outer = (self._attempt, self._reason)
+        count, self._attempt, self._reason = 1, 1, None
         try:
             while True:
                 try:
@@ -161,12 +164,10 @@ class Procedure:
                 except StepFailed:
                     raise
                 except CalibrationError as exc:
-                    self.log("rejected", step, attempt=self._attempt, reason=str(exc))
-                    if self._attempt >= self.max_attempts:
-                        raise StepFailed(
-                            f"{step}: failed {self._attempt} times, last: {exc}"
-                        ) from None
-                    self._attempt += 1
-                    self._reason = str(exc)
+                    self.log("rejected", step, attempt=count, reason=str(exc))
+                    if count >= self.max_attempts:
+                        raise StepFailed(f"{step}: failed {count} times, last: {exc}") from None
+                    count += 1
+                    self._attempt, self._reason = count, str(exc)
         finally:
-            self._attempt, self._reason = 1, None
+            self._attempt, self._reason = outer
