@@ -58,8 +58,10 @@ class _ArmSource:
 
 
 def load_programs(path: Path) -> dict[str, dict[int, list[float]]]:
-    """Robot programs (controller joints in deg per posture number) by robot."""
-    rows = tomllib.loads(path.read_text())["postures"]
+    """Robot programs (controller joints in deg per posture number) by robot: the measuring
+    postures and the calibration postures (sweeps, campaign) alike."""
+    data = tomllib.loads(path.read_text())
+    rows = data["postures"] + data.get("calibration_postures", [])
     out: dict[str, dict[int, list[float]]] = {}
     for row in rows:
         out.setdefault(row["robot"], {})[int(row["posture"])] = list(row["joints_deg"])

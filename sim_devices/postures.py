@@ -1,4 +1,5 @@
-"""Robot programs of the simulated cell: one measuring posture per feature, from IK.
+"""Robot programs of the simulated cell: one measuring posture per feature, from IK, and the
+calibration postures of methods 2 and 2c.
 
 What an integrator does off line: from the layout drawing (nominal base poses, nominal rod and
 sensor mounting), the nominal robot model and the CAD features, place the sensor so that the
@@ -6,6 +7,15 @@ feature sits on the laser cross at the standoff, looking along −normal, and so
 *nominal* model. The roll about the optical axis is free: the one whose solution stays farthest
 from the joint limits wins. The result is data (`config/sim/programs.toml`) that the simulated
 robot controllers load as their taught programs; an unreachable feature is an error naming it.
+
+Calibration postures (table `calibration_postures`; the station's
+`config/calibration_postures.toml` says which numbers serve which step):
+- 1000: the calibration posture (sensor facing the sphere plate / the target stand);
+- 1001-1010: joint 1 alone from −45° to 45°, the other joints at posture 1000 (base frame);
+- 1101-1110: joint 2 alone from −20° to 40°, the other joints at posture 1000 (base frame);
+- 2001-2100: the method-2c campaign: 100 poses chosen D-optimally (`plan_campaign`, nominal
+  model) within ±30° per joint of the robot's measuring postures, for an SMR in nest N4 of the
+  target mounted on the rod (position from the drawings).
 
     python -m sim_devices.postures --world config/sim/world.toml --out config/sim/programs.toml
 """
@@ -18,8 +28,10 @@ from pathlib import Path
 import numpy as np
 
 from sim_devices.world_config import RobotTruth, WorldConfig, load_world_config
+from station.calibration.artefact_config import load_artefacts
+from station.calibration.campaign import plan_campaign
 from station.features import Feature, load_features
-from station.geometry import compose, invert, make_transform, plane_basis, rot_z
+from station.geometry import compose, invert, make_transform, plane_basis, rot_z, transform_points
 from station.kinematics import IKError, RobotKinematics, ik
 from station.kinematics.robot_model import load_robot_model
 from station.toml_out import toml_document
@@ -28,6 +40,13 @@ from station.vision.sensor import load_sensor_model
 ROLLS_DEG = tuple(range(-180, 180, 30))
 # Comfortable start: arm raised forward, wrist bent down toward the body.
 SEED_DEG = (0.0, 20.0, -10.0, 0.0, -60.0, 0.0)
+
+CALIBRATION_POSTURE = 1000
+JOINT1_SWEEP = (1001, np.linspace(-45.0, 45.0, 10))  # first posture number, joint 1 (deg)
+JOINT2_SWEEP = (1101, np.linspace(-20.0, 40.0, 10))  # first posture number, joint 2 (deg)
+CAMPAIGN_FIRST, CAMPAIGN_POSES, CAMPAIGN_SPREAD_DEG, CAMPAIGN_SEED = 2001, 100, 30.0, 0
+CAMPAIGN_NEST = 3  # N4
+TARGET_G_IN_KEY_MM = (0.0, 0.0, 62.0)  # the target drawing: target frame in its key frame
 
 
 class PostureError(ValueError):
@@ -101,6 +120,54 @@ def make_programs(world: WorldConfig, base: Path) -> list[dict[str, object]]:
     return rows
 
 
+def _row(robot: str, posture: int, purpose: str, q_ctrl_deg: np.ndarray) -> dict[str, object]:
+    return {
+        "robot": robot,
+        "posture": posture,
+        "purpose": purpose,
+        "joints_deg": [round(float(v), 6) for v in q_ctrl_deg],
+    }
+
+
+def calibration_program_for(
+    robot: RobotTruth, measuring: list[dict[str, object]], nest_g_mm: np.ndarray, base: Path
+) -> list[dict[str, object]]:
+    """Calibration postures of one robot (see the module docstring), controller joints (deg)."""
+    model = load_robot_model(base / robot.model_file)
+    home = np.array(robot.calibration_joints_deg, dtype=float)
+    rows = [_row(robot.name, CALIBRATION_POSTURE, "calibration", home)]
+    for joint, (first, angles) in ((0, JOINT1_SWEEP), (1, JOINT2_SWEEP)):
+        for k, a in enumerate(angles):
+            q = home.copy()
+            q[joint] = a
+            rows.append(_row(robot.name, first + k, f"joint{joint + 1}_sweep", q))
+    q_measuring = np.radians([m["joints_deg"] for m in measuring])
+    H_f_g = compose(robot.H_f_k_design.H, make_transform(np.eye(3), TARGET_G_IN_KEY_MM))
+    plan = plan_campaign(
+        model,
+        CAMPAIGN_POSES,
+        transform_points(H_f_g, nest_g_mm),
+        seed=CAMPAIGN_SEED,
+        around_q_rad=model.joints_from_controller(q_measuring),
+        spread_rad=np.radians(CAMPAIGN_SPREAD_DEG),
+    )
+    for k, q in enumerate(np.degrees(plan.q_ctrl_rad)):
+        rows.append(_row(robot.name, CAMPAIGN_FIRST + k, "campaign", q))
+    return rows
+
+
+def make_calibration_programs(
+    world: WorldConfig, base: Path, measuring: list[dict[str, object]]
+) -> list[dict[str, object]]:
+    """Calibration postures of every robot, given the measuring postures (`make_programs`)."""
+    nest = np.array(load_artefacts(base / world.artefacts_file).target.nests_g_mm[CAMPAIGN_NEST])
+    rows = []
+    for robot in world.robots:
+        mine = [m for m in measuring if m["robot"] == robot.name]
+        rows += calibration_program_for(robot, mine, nest, base)
+    return rows
+
+
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(prog="python -m sim_devices.postures")
     parser.add_argument("--world", type=Path, required=True)
@@ -108,14 +175,17 @@ def main(argv: list[str] | None = None) -> None:
     args = parser.parse_args(argv)
     world = load_world_config(args.world)
     rows = make_programs(world, args.world.parent)
+    calibration = make_calibration_programs(world, args.world.parent, rows)
     header = (
-        "Robot programs of the simulated cell: controller joint angles (deg) per posture.\n"
+        "Robot programs of the simulated cell: controller joint angles (deg) per posture\n"
+        "(measuring postures, then calibration postures: see sim_devices/postures.py).\n"
         "Generated by `python -m sim_devices.postures --world config/sim/world.toml "
         "--out config/sim/programs.toml`\n"
         "from the nominal model, the layout drawing and the CAD features (never from the truth)."
     )
-    args.out.write_text(toml_document(header, {"schema_version": 1}, [("postures", rows)]))
-    print(f"wrote {args.out}: {len(rows)} postures")
+    tables = [("postures", rows), ("calibration_postures", calibration)]
+    args.out.write_text(toml_document(header, {"schema_version": 1}, tables))
+    print(f"wrote {args.out}: {len(rows)} measuring and {len(calibration)} calibration postures")
 
 
 if __name__ == "__main__":

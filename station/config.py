@@ -207,6 +207,7 @@ class StationConfig(StrictModel):
     features_file: str
     artefacts_file: str
     devices: StationDevices | None = None
+    calibration_postures_file: str | None = None
     zenoh: ZenohSection = ZenohSection()
     cycle: CycleSection = CycleSection()
 

@@ -9,6 +9,7 @@ import numpy as np
 
 from drivers.arm.interface import MeasuringArm
 from drivers.camera.interface import Camera
+from drivers.can_joints.interface import JointReadout
 from drivers.errors import DeviceError
 from drivers.robot_motion.interface import RobotMotion
 from drivers.tracker.interface import LaserTracker
@@ -25,12 +26,13 @@ SPHERE_POINTS = 12
 
 @dataclass
 class Instruments:
-    """Drivers by role; cameras and motion by robot name."""
+    """Drivers by role; cameras, motion and joint readouts by robot name."""
 
     tracker: LaserTracker
     arm: MeasuringArm
     cameras: dict[str, Camera]
     motion: dict[str, RobotMotion]
+    joints: dict[str, JointReadout] = field(default_factory=dict)
     counts: dict[str, int] = field(
         default_factory=lambda: {"tracker": 0, "arm_points": 0, "images": 0, "moves": 0}
     )

@@ -10,8 +10,8 @@ tracker measures its nests (H_t_g(j)); the sensor goes back on. Result: H_w_s(j)
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-from typing import Any
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -33,18 +33,25 @@ from station.calibration.method1 import (
 )
 from station.calibration.procedure import Procedure, jsonable
 from station.calibration.tracker_frames import RegisteredFrame, body_frame, target_frame
+from station.kinematics import RobotModel
 from station.vision.sensor import SensorModel
+
+if TYPE_CHECKING:
+    from station.calibration.method2_procedure import CalibrationPostures
 
 MOVE_TIMEOUT_S = 120.0
 
 
 @dataclass(frozen=True)
 class CellData:
-    """What the station knows of its cell: certificates, sensor models, measuring postures."""
+    """What the station knows of its cell: certificates, sensor models, measuring postures;
+    for the kinematic methods also the robot models and the calibration postures."""
 
     artefacts: ArtefactConfig
     sensors: dict[str, SensorModel]
     postures: dict[str, list[int]]
+    models: dict[str, RobotModel] = field(default_factory=dict)
+    calibration_postures: CalibrationPostures | None = None
 
 
 async def measure_body_frame(proc: Procedure, ins: Instruments, cell: CellData) -> RegisteredFrame:

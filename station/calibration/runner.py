@@ -12,12 +12,18 @@ from typing import Any
 from station.calibration.errors import CalibrationError
 from station.calibration.instruments import Instruments
 from station.calibration.method1_procedure import CellData, calibrate_method1
+from station.calibration.method2_procedure import (
+    calibrate_kinematic,
+    calibrate_kinematic_compensated,
+)
 from station.calibration.procedure import Procedure
 
 Runner = Callable[[Procedure, Instruments, CellData, list[str]], Awaitable[dict[str, Any]]]
 
 METHODS: dict[str, Runner] = {
     "posture": calibrate_method1,
+    "kinematic": calibrate_kinematic,
+    "kinematic_compensated": calibrate_kinematic_compensated,
 }
 
 

@@ -21,7 +21,7 @@ from station.calibration.errors import CalibrationError
 from station.clock import utc_now
 from station.config import CycleSection
 from station.daemon.devices import RobotDrivers, StationDrivers
-from station.daemon.poses import PoseSource
+from station.daemon.poses import PoseSource, settled_joints
 from station.features import Feature, FeatureList
 from station.measurement import measure_feature, not_measured, verdict
 from station.vision.sensor import SensorModel
@@ -54,7 +54,7 @@ async def _measure_posture(setup: RobotSetup, feature: Feature, cfg: CycleSectio
             if cfg.settle_s:
                 await asyncio.sleep(cfg.settle_s)
             t1 = time.perf_counter()
-            joints = await setup.drivers.joints.next_joints(cfg.capture_timeout_s)
+            joints = await settled_joints(setup.drivers.joints, time.time(), cfg.capture_timeout_s)
             t2 = time.perf_counter()
             frame = await setup.drivers.camera.capture(
                 cfg.capture_timeout_s, setup.sensor.exposure.exposure_us
