@@ -2,10 +2,11 @@
 
 Starts a Zenoh router (a Python session in router mode), `station-sim` (the simulated cell and
 its sim operator) and `stationd` with the default station config, each as its own process on
-127.0.0.1; then, through `stationctl` only: status, method 1 calibration of all four robots
-(the sim operator answers the prompts), the measurement of three bodies, the results table, and
-exports. Writes `var/demo/report.md` (plus `results.csv` and `results.dfq`) and stops every
-process it started. `var/demo` is the demo's scratch folder and is made anew each run.
+127.0.0.1; then, through `stationctl` only: status, calibration — method 1 for r1 and r2, method
+2c (identified kinematic model) for r3 and r4, as config/station.toml assigns them; the sim
+operator answers the prompts — the measurement of three bodies, the results table, and exports.
+Writes `var/demo/report.md` (plus `results.csv` and `results.dfq`) and stops every process it
+started. `var/demo` is the demo's scratch folder and is made anew each run.
 """
 
 from __future__ import annotations
@@ -52,15 +53,15 @@ def report(
         "",
         f"Generated {time.strftime('%Y-%m-%d %H:%M:%S')} by `make demo`.",
         "",
-        "## Calibration (method 1, per posture)",
+        "## Calibrations",
         "",
-        "| robot | calibration id | version | created |",
-        "|---|---|---|---|",
+        "| robot | method | calibration id | version | created |",
+        "|---|---|---|---|---|",
     ]
-    for cal in calibrations:
+    for cal in sorted(calibrations, key=lambda c: c["robot"]):
         lines.append(
-            f"| {cal['robot']} | {cal['id']} | {cal['versions'][cal['robot']]} | "
-            f"{cal['created_utc']} |"
+            f"| {cal['robot']} | {cal['method']} | {cal['id']} | "
+            f"{cal['versions'][cal['robot']]} | {cal['created_utc']} |"
         )
     lines += [
         "",
@@ -116,18 +117,12 @@ def main() -> None:
         seconds["start"] = time.monotonic() - t0
         stationctl(stack, "status")
         t = time.monotonic()
-        stationctl(
-            stack,
-            "calibrate",
-            "--method",
-            "posture",
-            "--robots",
-            "r1,r2,r3,r4",
-            "--watch",
-            "--timeout",
-            "1200",
-        )
-        seconds["calibration, method 1, four robots"] = time.monotonic() - t
+        calibrate = ("calibrate", "--watch", "--timeout", "1200", "--method")
+        stationctl(stack, *calibrate, "posture", "--robots", "r1,r2")
+        seconds["calibration, method 1 (per posture), r1 and r2"] = time.monotonic() - t
+        t = time.monotonic()
+        stationctl(stack, *calibrate, "kinematic_compensated", "--robots", "r3,r4")
+        seconds["calibration, method 2c (compensated model), r3 and r4"] = time.monotonic() - t
         results = []
         for i in range(args.bodies):
             t = time.monotonic()

@@ -37,6 +37,7 @@ class RobotSetup:
     sensor: SensorModel
     poses: PoseSource | None
     calibration: dict[str, Any] | None
+    unusable: str = ""  # why there is no pose source (no or the wrong calibration)
 
 
 Progress = Callable[[dict[str, Any]], None]
@@ -45,7 +46,9 @@ Progress = Callable[[dict[str, Any]], None]
 async def _measure_posture(setup: RobotSetup, feature: Feature, cfg: CycleSection) -> dict:
     """One feature, with retries on device faults; never raises for a device or vision fault."""
     if setup.poses is None:
-        return not_measured(feature, f"robot {feature.robot} has no active calibration")
+        return not_measured(
+            feature, setup.unusable or f"robot {feature.robot} has no active calibration"
+        )
     last = ""
     for attempt in range(cfg.retries + 1):
         try:

@@ -265,14 +265,24 @@ class StationDaemon:
         return {"cycle": self.cycle}
 
     def _robot_setups(self) -> dict[str, RobotSetup]:
+        """Per robot: its active calibration if it is of the method its config asks for."""
         setups = {}
         for robot in self.config.robots:
             record = self.calibrations.active(robot.name)
-            poses = None if record is None else pose_source(robot.name, record.record)
-            calibration = None if record is None else {"method": record.method, "id": record.id}
-            setups[robot.name] = RobotSetup(
-                self.drivers.robots[robot.name], self.sensors[robot.name], poses, calibration
+            setup = RobotSetup(
+                self.drivers.robots[robot.name], self.sensors[robot.name], None, None
             )
+            if record is None:
+                setup.unusable = f"robot {robot.name} has no active calibration"
+            elif record.method != robot.calibration_method:
+                setup.unusable = (
+                    f"robot {robot.name}: its active calibration {record.id} is method "
+                    f"{record.method}, the station config asks for {robot.calibration_method}"
+                )
+            else:
+                setup.poses = pose_source(robot.name, record.record)
+                setup.calibration = {"method": record.method, "id": record.id}
+            setups[robot.name] = setup
         return setups
 
     async def _measure(self, cycle: int, body_id: str | None) -> None:

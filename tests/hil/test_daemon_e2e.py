@@ -27,11 +27,12 @@ def shared_stack(tmp_path_factory):
 
 
 def test_calibrate_then_measure_gives_a_complete_result(stack):
-    reply = stack.query("calibrate", {"method": "posture", "robots": ["r3"]})
+    # r3 is configured for method 2c: a method 1 calibration of it must not be used
+    reply = stack.query("calibrate", {"method": "posture", "robots": ["r1", "r3"]})
     assert reply["ok"], reply
-    status = stack.wait_state("idle", 120)
+    status = stack.wait_state("idle", 240)
     assert "stored" in status["reason"], status
-    assert status["calibrations"]["r3"]["method"] == "posture"
+    assert status["calibrations"]["r1"]["method"] == "posture"
     reply = stack.query("measure", {})
     assert reply["ok"] and reply["cycle"] >= 1
     stack.wait_state("idle", 120)
@@ -41,15 +42,18 @@ def test_calibrate_then_measure_gives_a_complete_result(stack):
     by_robot = {}
     for f in result["features"]:
         by_robot.setdefault(f["robot"], []).append(f)
-    # r3 is calibrated: its features are measured; the others say why they are not
-    assert sum(f["status"] != "NOT_MEASURED" for f in by_robot["r3"]) >= 15
-    for robot in ("r1", "r2", "r4"):
+    # r1 is calibrated: its features are measured; the others say why they are not
+    assert sum(f["status"] != "NOT_MEASURED" for f in by_robot["r1"]) >= 15
+    for robot in ("r2", "r4"):
         assert all(
             f["status"] == "NOT_MEASURED" and "no active calibration" in f["reason"]
             for f in by_robot[robot]
         )
+    assert all(
+        "the station config asks for kinematic_compensated" in f["reason"] for f in by_robot["r3"]
+    )
     assert result["verdict"] in ("NOK", "INCOMPLETE")
-    ((_, calib),) = stack.history("calibration", "r3/**")
+    ((_, calib),) = stack.history("calibration", "r1/**")
     assert len(calib["data"]["postures"]) == 17
 
 
@@ -87,7 +91,7 @@ def test_abort_mid_cycle(stack):
 
 
 def test_killed_mid_cycle_loses_and_duplicates_no_committed_result(stack):
-    assert stack.query("calibrate", {"method": "posture", "robots": ["r3"]})["ok"]
+    assert stack.query("calibrate", {"method": "posture", "robots": ["r1"]})["ok"]
     stack.wait_state("idle", 120)  # a calibrated robot makes the cycle take its time
     for _ in range(2):
         assert stack.query("measure")["ok"]
@@ -112,15 +116,15 @@ def control(stack, request):
 
 
 def test_a_camera_fault_mid_cycle_marks_its_features_not_measured(stack):
-    assert stack.query("calibrate", {"method": "posture", "robots": ["r3"]})["ok"]
+    assert stack.query("calibrate", {"method": "posture", "robots": ["r1"]})["ok"]
     stack.wait_state("idle", 120)
-    assert control(stack, {"device": "camera.r3", "fault": "fail", "on": True})["ok"]
+    assert control(stack, {"device": "camera.r1", "fault": "fail", "on": True})["ok"]
     assert control(stack, {"device": "camera.r9", "fault": "fail"})["ok"] is False
     assert stack.query("measure")["ok"]
     status = stack.wait_state("idle", 120)
     assert "INCOMPLETE" in status["reason"]
     ((_, result),) = stack.history("results")
-    r3 = [f for f in result["features"] if f["robot"] == "r3"]
-    assert len(r3) == 17
-    assert all(f["status"] == "NOT_MEASURED" for f in r3)
-    assert all("device fault after 3 attempts" in f["reason"] for f in r3)
+    r1 = [f for f in result["features"] if f["robot"] == "r1"]
+    assert len(r1) == 17
+    assert all(f["status"] == "NOT_MEASURED" for f in r1)
+    assert all("device fault after 3 attempts" in f["reason"] for f in r1)
