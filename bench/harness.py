@@ -14,28 +14,69 @@ import json
 import shutil
 import tempfile
 import time
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from sim_devices.cell import SimCell
+from sim_devices.world import World
 from station.calibration.artefact_config import load_artefacts
 from station.calibration.instruments import Instruments
 from station.calibration.method1_procedure import CellData
+from station.calibration.method2_procedure import load_calibration_postures
 from station.calibration.procedure import Procedure, Prompt
 from station.calibration.runner import run_calibration
 from station.config import load_station_config
-from station.daemon.cycle import RobotSetup, finish_body, run_cycle
+from station.daemon.cycle import RobotSetup, _robot_run, finish_body, run_cycle
 from station.daemon.devices import build_drivers
 from station.daemon.poses import pose_source
-from station.features import load_features
+from station.features import FeatureList, load_features
 from station.geometry import invert, transform_points
+from station.kinematics import load_robot_model
 from station.store.calibrations import CalibrationStore
 from station.store.results import ResultStore
 from station.vision.sensor import load_sensor_model
 
 ROOT = Path(__file__).resolve().parents[1]
+
+
+@dataclass
+class Capture:
+    """One body image as the world rendered it: the feature in view, the true sensor pose in W."""
+
+    robot: str
+    feature_id: int | None
+    H_w_s: np.ndarray
+
+
+class CaptureLog:
+    """Records every body image the sim cameras render (wraps `World.render` on the instance:
+    the cameras call it by attribute at each capture). Truth, for the benches' scoring only."""
+
+    def __init__(self, world: World) -> None:
+        self.world = world
+        self.items: list[Capture] = []
+        self._render = world.render
+        world.render = self._recording_render  # type: ignore[method-assign]
+
+    def _recording_render(self, name: str, exposure_us: float | None = None) -> np.ndarray:
+        w = self.world
+        if w.body is not None and w.sensor_on_bench != name and w.target_at != ("stand", name):
+            f = w.feature_in_view(name)
+            self.items.append(Capture(name, None if f is None else f.id, w.H_w_s(name)))
+        return self._render(name, exposure_us)
+
+    def last(self, robot: str, feature_id: int) -> Capture | None:
+        """The latest capture of `robot` with `feature_id` in view (None if there is none)."""
+        for c in reversed(self.items):
+            if c.robot == robot and c.feature_id == feature_id:
+                return c
+        return None
+
+    def clear(self) -> None:
+        self.items.clear()
 
 
 class WorldOperator:
@@ -59,8 +100,16 @@ class BenchStation:
     """Start with `async with BenchStation(...) as st:`."""
 
     def __init__(
-        self, time_scale: float = 0.001, bodies: int = 3, world: Path | None = None
+        self,
+        time_scale: float = 0.001,
+        bodies: int = 3,
+        world: Path | None = None,
+        vins: list[str] | None = None,
     ) -> None:
+        """vins: the body ids the PLC presents in order (default: `bodies` distinct VINs); the
+        same VIN again is the same body (its deviations), relocated in the fixture."""
+        self.vins = vins
+        self.captures: CaptureLog | None = None
         self.tmp = Path(tempfile.mkdtemp(prefix="bench-station-"))
         shutil.copytree(ROOT / "config", self.tmp / "config")
         if world is not None:
@@ -78,7 +127,7 @@ class BenchStation:
             base / "sim" / "world.toml",
             endpoints.parent / "sim-run",
             self.time_scale,
-            [vin(i) for i in range(1, self.n_bodies + 1)],
+            self.vins or [vin(i) for i in range(1, self.n_bodies + 1)],
             # sim and station share one loop here: vision and rendering threads can hold the
             # loop (GIL) past the PLC's usual 1 s station watchdog
             plc_watchdog_s=30.0,
@@ -94,6 +143,7 @@ class BenchStation:
         state = base / self.config.station.state_dir
         self.calibrations = CalibrationStore(state / "calibrations.sqlite")
         self.results = ResultStore(state / "results.sqlite")
+        cp_file = self.config.calibration_postures_file
         self.cell_data = CellData(
             load_artefacts(base / self.config.artefacts_file),
             self.sensors,
@@ -101,6 +151,10 @@ class BenchStation:
                 r.name: [f.posture for f in self.features.for_robot(r.name)]
                 for r in self.config.robots
             },
+            # as the daemon builds it (station/daemon/service.py): the kinematic methods need
+            # the robot models and the calibration postures
+            {r.name: load_robot_model(base / r.model_file) for r in self.config.robots},
+            load_calibration_postures(base / cp_file) if cp_file else None,
         )
         return self
 
@@ -119,6 +173,7 @@ class BenchStation:
             arm=self.drivers.arm,
             cameras={r: d.camera for r, d in self.drivers.robots.items()},
             motion={r: d.motion for r, d in self.drivers.robots.items()},
+            joints={r: d.joints for r, d in self.drivers.robots.items()},
         )
 
     async def calibrate(self, method: str, robots: list[str]) -> tuple[dict[str, Any], float]:
@@ -164,6 +219,104 @@ class BenchStation:
         self.results.commit(result["result_id"], result["body_id"], result)
         await finish_body(self.drivers, body_seq, result["verdict"] == "OK", 60.0)
         return result, truth
+
+    def record_captures(self) -> CaptureLog:
+        """Start recording the true sensor pose of every body image (see `CaptureLog`)."""
+        if self.captures is None:
+            self.captures = CaptureLog(self.cell.world)
+        return self.captures
+
+    def body_truth(self) -> dict[int, dict[str, Any]]:
+        """Truth per feature id of the body now clamped (the CMM of paper tables 4-5)."""
+        body = self.cell.world.body
+        assert body is not None, "no body in the fixture"
+        return {
+            f.id: {"centre_w_mm": body.centres_w_mm[f.id], "normal_w": body.normals_w[f.id]}
+            for f in self.features.features
+        }
+
+    async def measure_clamped(
+        self,
+        cycle: int,
+        repeats: int,
+        feature_ids: list[int] | None = None,  # None: every feature
+        robots: list[str] | None = None,
+        first_feature_ids: list[int] | None = None,
+    ) -> tuple[list[dict[str, Any]], dict[int, dict[str, Any]]]:
+        """One body, `repeats` measurements while it stays clamped (no relocation).
+
+        The first is the daemon's cycle (PLC handshake, result stored) over `first_feature_ids`
+        (default: `feature_ids`); the others re-run the cycle's per-robot
+        measurement on the clamped body over `feature_ids`; then the body is released. Returns
+        (the results in order, the body's truth per feature id). While captures are recorded
+        (`record_captures`), each measured feature also carries `truth_fed_w_mm` (see
+        `truth_fed_w_mm`: the same image and robot stop, the vision replaced by the truth).
+        """
+
+        def subset(ids: list[int] | None) -> FeatureList:
+            if ids is None:
+                return self.features
+            return FeatureList(
+                body_type=self.features.body_type,
+                features=[self.features.by_id[i] for i in ids],
+            )
+
+        def annotate(result: dict[str, Any]) -> None:
+            if self.captures is not None:
+                for f in result["features"]:
+                    p = self.truth_fed_w_mm(f, truth)
+                    f["truth_fed_w_mm"] = None if p is None else p.tolist()
+                self.captures.clear()
+
+        setups = self.setups(robots)
+        first = subset(first_feature_ids if first_feature_ids is not None else feature_ids)
+        if self.captures is not None:
+            self.captures.clear()
+        result, body_seq = await run_cycle(
+            self.config.station.id,
+            cycle,
+            self.drivers,
+            first,
+            setups,
+            self.config.cycle,
+            lambda _p: None,
+        )
+        truth = self.body_truth()
+        self.results.commit(result["result_id"], result["body_id"], result)
+        annotate(result)
+        results = [result]
+        again = subset(feature_ids)
+        for _ in range(repeats - 1):
+            runs = await asyncio.gather(
+                *(
+                    _robot_run(setup, again.for_robot(name), self.config.cycle, lambda _r: None)
+                    for name, setup in setups.items()
+                )
+            )
+            results.append(
+                {"body_id": result["body_id"], "features": [f for run in runs for f in run]}
+            )
+            annotate(results[-1])
+        await finish_body(self.drivers, body_seq, result["verdict"] == "OK", 60.0)
+        return results, truth
+
+    def truth_fed_w_mm(
+        self, feature: dict[str, Any], truth: dict[int, dict[str, Any]]
+    ) -> np.ndarray | None:
+        """The feature as the station would report it had its vision returned the true feature
+        centre in S: true centre in W → S with the true sensor pose of the image (the robot's
+        repeatability included) → W with the active calibration's pose for the posture and
+        joints read. None when the feature was not measured or its image was not recorded."""
+        if self.captures is None or feature.get("joints_deg") is None:
+            return None
+        cap = self.captures.last(feature["robot"], feature["id"])
+        if cap is None:
+            return None
+        p_s = transform_points(invert(cap.H_w_s), truth[feature["id"]]["centre_w_mm"])
+        poses = self.setups([feature["robot"]])[feature["robot"]].poses
+        assert poses is not None
+        H_w_s = poses(feature["posture"], np.radians(feature["joints_deg"]))
+        return transform_points(H_w_s, p_s)
 
     async def posture_errors(self, record: dict[str, Any], robot: str) -> dict[int, float]:
         """Per posture: |H_cal(j)·p − H_true(j)·p| at the feature's nominal point p (in S),
