@@ -29,7 +29,7 @@ from station.calibration.method2_procedure import load_calibration_postures
 from station.calibration.procedure import Procedure, Prompt
 from station.calibration.runner import run_calibration
 from station.config import load_station_config
-from station.daemon.cycle import RobotSetup, _robot_run, finish_body, run_cycle
+from station.daemon.cycle import RobotSetup, finish_body, measure_robot, run_cycle
 from station.daemon.devices import build_drivers
 from station.daemon.poses import pose_source
 from station.features import FeatureList, load_features
@@ -289,7 +289,7 @@ class BenchStation:
         for _ in range(repeats - 1):
             runs = await asyncio.gather(
                 *(
-                    _robot_run(setup, again.for_robot(name), self.config.cycle, lambda _r: None)
+                    measure_robot(setup, again.for_robot(name), self.config.cycle, lambda _r: None)
                     for name, setup in setups.items()
                 )
             )

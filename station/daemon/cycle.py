@@ -90,9 +90,10 @@ async def _measure_posture(setup: RobotSetup, feature: Feature, cfg: CycleSectio
     )
 
 
-async def _robot_run(
+async def measure_robot(
     setup: RobotSetup, features: list[Feature], cfg: CycleSection, report: Callable[[dict], None]
 ) -> list[dict]:
+    """One robot's features in posture order, each reported as it is done."""
     out = []
     for feature in features:
         result = await _measure_posture(setup, feature, cfg)
@@ -142,7 +143,7 @@ async def run_cycle(
             }
         )
 
-    tasks = [_robot_run(robots[name], features.for_robot(name), cfg, report) for name in robots]
+    tasks = [measure_robot(robots[name], features.for_robot(name), cfg, report) for name in robots]
     per_robot = await asyncio.gather(*tasks)
     measured = {f["id"]: f for run in per_robot for f in run}
     # features of robots the station does not run are reported, not dropped
