@@ -43,6 +43,11 @@ async def tracker_point(
 ) -> np.ndarray:
     """Ask for the SMR at `location`, then measure it (T, mm); instrument errors are a redo."""
     await proc.ask(step, text, {"do": "place_smr", "location": location}, "tracker")
+    return await tracker_shot(proc, ins, step)
+
+
+async def tracker_shot(proc: Procedure, ins: Instruments, step: str) -> np.ndarray:
+    """Measure the SMR where it is (T, mm), no prompt; an instrument error is CalibrationError."""
     try:
         m = await ins.tracker.measure()
     except DeviceError as exc:
@@ -50,6 +55,24 @@ async def tracker_point(
     ins.counts["tracker"] += 1
     proc.log("tracker", step, xyz_mm=m.xyz_mm, std_mm=m.std_mm, sequence=m.sequence)
     return m.xyz_mm
+
+
+async def probe_spheres(
+    proc: Procedure,
+    ins: Instruments,
+    step: str,
+    artefacts: dict[str, tuple[str, list[str]]],
+    sphere_radius_mm: float,
+    rms_limit_mm: float,
+) -> dict[str, np.ndarray]:
+    """Probe named spheres one after the other: name -> (what to call it, artefact); centres (A)."""
+    centres = {}
+    for name, (what, artefact) in artefacts.items():
+        sphere = await arm_sphere(
+            proc, ins, f"{step}.{name}", what, artefact, sphere_radius_mm, rms_limit_mm
+        )
+        centres[name] = sphere.centre_mm
+    return centres
 
 
 async def arm_points(

@@ -21,7 +21,7 @@ from station.calibration.errors import CalibrationError
 from station.calibration.instruments import (
     Instruments,
     arm_key,
-    arm_sphere,
+    probe_spheres,
     sensor_spheres,
     tracker_point,
 )
@@ -128,18 +128,14 @@ async def calibrate_robot(
             plate,
             art.sphere_plate.radius_mm,
         )
-        probed = {}
-        for i, name in enumerate(plate):
-            s = await arm_sphere(
-                proc,
-                ins,
-                f"{robot}.plate.{name}",
-                f"plate sphere {name}",
-                ["plate_sphere", str(i)],
-                art.sphere_plate.radius_mm,
-                lim.arm_sphere_rms_mm,
-            )
-            probed[name] = s.centre_mm
+        probed = await probe_spheres(
+            proc,
+            ins,
+            f"{robot}.plate",
+            {n: (f"plate sphere {n}", ["plate_sphere", str(i)]) for i, n in enumerate(plate)},
+            art.sphere_plate.radius_mm,
+            lim.arm_sphere_rms_mm,
+        )
         return sensor_in_arm(
             seen, probed, lim.sensor_sphere_registration_rms_mm, lim.min_sphere_triangle_angle_deg
         )
@@ -163,18 +159,17 @@ async def calibrate_robot(
     nests = art.target.nests()
 
     async def nests_attempt() -> RegisteredFrame:
-        centres = {}
-        for j, name in enumerate(nests):
-            s = await arm_sphere(
-                proc,
-                ins,
-                f"{robot}.target_arm.{name}",
-                f"the SMR seated in target nest {name}",
-                ["target_smr", str(j)],
-                art.target.smr_radius_mm,
-                lim.arm_sphere_rms_mm,
-            )
-            centres[name] = s.centre_mm
+        centres = await probe_spheres(
+            proc,
+            ins,
+            f"{robot}.target_arm",
+            {
+                n: (f"the SMR seated in target nest {n}", ["target_smr", str(j)])
+                for j, n in enumerate(nests)
+            },
+            art.target.smr_radius_mm,
+            lim.arm_sphere_rms_mm,
+        )
         return target_in_arm(nests, centres, lim.nest_residual_mm)
 
     g_in_a = await proc.retry(f"{robot}.target_arm", nests_attempt)

@@ -54,7 +54,13 @@ from station.calibration.handeye import (
     match_spheres,
     target_in_sensor,
 )
-from station.calibration.instruments import SPHERE_POINTS, Instruments, arm_key, arm_points
+from station.calibration.instruments import (
+    SPHERE_POINTS,
+    Instruments,
+    arm_key,
+    arm_points,
+    tracker_shot,
+)
 from station.calibration.method1 import target_in_arm
 from station.calibration.method1_procedure import (
     MOVE_TIMEOUT_S,
@@ -166,17 +172,6 @@ async def move_and_read(ins: Instruments, robot: str, posture: int) -> np.ndarra
     except DeviceError as exc:
         raise CalibrationError(f"{robot}: joints at posture {posture}: {exc}") from None
     return np.array(joints.q_rad, dtype=float)
-
-
-async def tracker_shot(proc: Procedure, ins: Instruments, step: str) -> np.ndarray:
-    """Measure the SMR where it is (T, mm), no prompt; an instrument error is CalibrationError."""
-    try:
-        m = await ins.tracker.measure()
-    except DeviceError as exc:
-        raise CalibrationError(f"{step}: tracker: {exc}") from None
-    ins.counts["tracker"] += 1
-    proc.log("tracker", step, xyz_mm=m.xyz_mm, std_mm=m.std_mm, sequence=m.sequence)
-    return m.xyz_mm
 
 
 def _check_sweep(
