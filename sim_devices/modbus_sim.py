@@ -91,3 +91,20 @@ class ModbusSimServer:
         return await self._user_action(
             function_code, start_address, address, count, registers, set_values
         )
+
+
+def written_block(
+    registers: list[int],
+    start_address: int,
+    block_address: int,
+    block_count: int,
+    address: int,
+    values: list[int] | list[bool],
+) -> list[int]:
+    """The register block at `block_address` as it is after a client writes `values` at
+    `address` (`registers` holds the device's registers from `start_address` on)."""
+    base = block_address - start_address
+    block = registers[base : base + block_count]
+    for i, value in enumerate(values):
+        block[address - block_address + i] = int(value)
+    return block

@@ -21,7 +21,7 @@ from enum import Enum, IntEnum
 from pymodbus.constants import ExcCodes
 from pymodbus.simulator import DataType, SimData
 
-from sim_devices.modbus_sim import ModbusSimServer
+from sim_devices.modbus_sim import ModbusSimServer, written_block
 
 log = logging.getLogger(__name__)
 
@@ -266,10 +266,9 @@ class SimLinePlc:
     ) -> ExcCodes | None:
         now = time.monotonic()
         if set_values is not None:
-            base = _STATION_ADDRESS - start_address
-            block = registers[base : base + _STATION_COUNT]
-            for i, value in enumerate(set_values):
-                block[address - _STATION_ADDRESS + i] = int(value)
+            block = written_block(
+                registers, start_address, _STATION_ADDRESS, _STATION_COUNT, address, set_values
+            )
             heartbeat, state, result, result_seq = block
             if state not in tuple(StationState) or result not in tuple(Result):
                 return ExcCodes.ILLEGAL_VALUE

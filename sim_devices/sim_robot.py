@@ -28,7 +28,7 @@ import numpy as np
 from pymodbus.constants import ExcCodes
 from pymodbus.simulator import DataType, SimData
 
-from sim_devices.modbus_sim import ModbusSimServer
+from sim_devices.modbus_sim import ModbusSimServer, written_block
 from sim_devices.socketcand_server import SocketcandServer
 
 log = logging.getLogger(__name__)
@@ -364,10 +364,9 @@ class SimRobotController:
     ) -> ExcCodes | None:
         now = time.monotonic()
         if set_values is not None:
-            base = _COMMAND_ADDRESS - start_address
-            block = registers[base : base + _COMMAND_COUNT]
-            for i, value in enumerate(set_values):
-                block[address - _COMMAND_ADDRESS + i] = int(value)
+            block = written_block(
+                registers, start_address, _COMMAND_ADDRESS, _COMMAND_COUNT, address, set_values
+            )
             posture, command, seq, station_hb = block
             if command not in (_CMD_NONE, _CMD_START, _CMD_RESET):
                 return ExcCodes.ILLEGAL_VALUE
