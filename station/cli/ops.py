@@ -40,6 +40,18 @@ def run_abort(args: argparse.Namespace) -> int:
     return 0
 
 
+def run_activate(args: argparse.Namespace) -> int:
+    payload = {"robot": args.robot, "calibration_id": args.id, "reason": args.reason}
+    with StationClient(args) as client:
+        reply = client.command("activate", payload)
+    cal = reply.get("calibration") or {}
+    print(
+        f"{reply.get('robot')}: calibration {cal.get('id')} ({cal.get('method')}, version "
+        f"{cal.get('version')}) is active"
+    )
+    return 0
+
+
 def fetch_results(client: StationClient, body_id: str | None, limit: int) -> list[dict[str, Any]]:
     """Results from the history, newest first, at most `limit`, each result once."""
     client.require_alive()  # else an empty history and a missing station look the same
@@ -95,6 +107,14 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "abort", parents=[conn], help="abort the running cycle or calibration"
     )
     p.set_defaults(func=guarded(run_abort))
+
+    p = subparsers.add_parser(
+        "activate", parents=[conn], help="make a stored calibration a robot's active one"
+    )
+    p.add_argument("--robot", type=key_chunk, required=True)
+    p.add_argument("--id", type=positive_int, required=True, help="calibration id")
+    p.add_argument("--reason", required=True, help="why (kept in the activation log)")
+    p.set_defaults(func=guarded(run_activate))
 
     p = subparsers.add_parser("results", parents=[conn], help="results from the history")
     p.add_argument("--body-id", type=key_chunk, help="only this body's results")

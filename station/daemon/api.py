@@ -45,6 +45,12 @@ class AckCommand(Command):
     note: str = ""
 
 
+class ActivateCommand(Command):
+    robot: str
+    calibration_id: int = Field(ge=1)
+    reason: str = Field(min_length=1, max_length=500)
+
+
 class EmptyCommand(Command):
     pass
 
@@ -54,6 +60,7 @@ COMMANDS: dict[str, type[Command]] = {
     "calibrate": CalibrateCommand,
     "abort": EmptyCommand,
     "ack": AckCommand,
+    "activate": ActivateCommand,
     "status": EmptyCommand,
 }
 

@@ -26,7 +26,14 @@ from station.calibration.procedure import Procedure, Prompt, jsonable
 from station.calibration.runner import METHODS, run_calibration
 from station.clock import utc_now
 from station.config import StationConfig, load_station_config
-from station.daemon.api import AckCommand, CalibrateCommand, Command, MeasureCommand, StationApi
+from station.daemon.api import (
+    AckCommand,
+    ActivateCommand,
+    CalibrateCommand,
+    Command,
+    MeasureCommand,
+    StationApi,
+)
 from station.daemon.cycle import RobotSetup, finish_body, run_cycle
 from station.daemon.devices import StationDrivers, build_drivers
 from station.daemon.poses import pose_source
@@ -34,7 +41,7 @@ from station.features import load_features
 from station.kinematics import load_robot_model
 from station.sdnotify import Notifier
 from station.sequencer.states import CommandRefused, State, StateMachine
-from station.store.calibrations import CalibrationStore
+from station.store.calibrations import CalibrationStore, CalibrationStoreError
 from station.store.results import ResultStore
 from station.vision.sensor import load_sensor_model
 from station.zenoh_session import open_session
@@ -234,6 +241,9 @@ class StationDaemon:
             assert isinstance(command, AckCommand)
             self.operator.ack(command)
             return {"acked": command.seq}
+        if name == "activate":
+            assert isinstance(command, ActivateCommand)
+            return self._activate(command)
         if name == "abort":
             was = str(self.sm.state)
             self._to(State.ABORTING, "abort command")
@@ -243,6 +253,28 @@ class StationDaemon:
                 self._to(State.IDLE, "abort: nothing was running")
             return {"aborted": was}
         raise ValueError(f"unknown command {name}")
+
+    def _activate(self, command: ActivateCommand) -> dict[str, Any]:
+        """Make a stored calibration the robot's active one (explicit and logged)."""
+        names = [r.name for r in self.config.robots]
+        if command.robot not in names:
+            raise ValueError(f"robot: unknown robot {command.robot!r} (station has {names})")
+        try:
+            self.calibrations.activate(command.robot, command.calibration_id, command.reason)
+        except CalibrationStoreError as exc:
+            raise ValueError(f"calibration_id: {exc}") from None
+        summary = self.calibrations.active_summaries()[command.robot]
+        if self.api is not None:
+            self.api.put(
+                f"calibration/{command.robot}", {"robot": command.robot, "calibration": summary}
+            )
+        log.info(
+            "robot %s: calibration %d activated (%s)",
+            command.robot,
+            command.calibration_id,
+            command.reason,
+        )
+        return {"robot": command.robot, "calibration": summary}
 
     def status(self) -> dict[str, Any]:
         summaries = self.calibrations.active_summaries()

@@ -41,6 +41,7 @@ COMMANDS: dict[str, frozenset[State]] = {
     "abort": frozenset({State.WAITING_FOR_BODY, State.MEASURING, State.CALIBRATING}),
     "ack": frozenset({State.CALIBRATING}),
     "reset": frozenset({State.FAULT}),
+    "activate": frozenset({State.IDLE}),
     "status": frozenset(State),
 }
 

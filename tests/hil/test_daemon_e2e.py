@@ -128,3 +128,20 @@ def test_a_camera_fault_mid_cycle_marks_its_features_not_measured(stack):
     assert len(r1) == 17
     assert all(f["status"] == "NOT_MEASURED" for f in r1)
     assert all("device fault after 3 attempts" in f["reason"] for f in r1)
+
+
+def test_an_older_calibration_is_activated_explicitly(stack):
+    for _ in range(2):
+        assert stack.query("calibrate", {"method": "posture", "robots": ["r1"]})["ok"]
+        stack.wait_state("idle", 120)
+    assert stack.query("status")["calibrations"]["r1"]["id"] == 2
+    reply = stack.query(
+        "activate",
+        {"robot": "r1", "calibration_id": 1, "reason": "calibration 2 taken with a loose nest"},
+    )
+    assert reply["ok"] and reply["calibration"]["id"] == 1 and reply["calibration"]["version"] == 1
+    assert stack.query("status")["calibrations"]["r1"]["id"] == 1
+    bad = stack.query("activate", {"robot": "r2", "calibration_id": 1, "reason": "x"})
+    assert bad["ok"] is False and "does not cover robot r2" in bad["error"]
+    bad = stack.query("activate", {"robot": "r9", "calibration_id": 1, "reason": "x"})
+    assert bad["ok"] is False and "unknown robot 'r9'" in bad["error"]
