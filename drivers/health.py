@@ -2,8 +2,12 @@
 
 from __future__ import annotations
 
+import threading
 import time
 from dataclasses import dataclass, field
+
+# Counters of one device may be counted from its reader thread and from the event loop.
+_COUNT_LOCK = threading.Lock()
 
 
 @dataclass
@@ -29,8 +33,9 @@ class Health:
 
     def error(self, counter: str, message: str) -> None:
         """Count one failure of kind `counter` (an attribute name above) and keep its message."""
-        setattr(self, counter, getattr(self, counter) + 1)
-        self.last_error = message
+        with _COUNT_LOCK:
+            setattr(self, counter, getattr(self, counter) + 1)
+            self.last_error = message
 
     def as_dict(self) -> dict[str, object]:
         """A plain copy for status reports (the `extra` table copied one level deep)."""

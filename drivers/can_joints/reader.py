@@ -6,6 +6,11 @@ Frames are decoded by `drivers.can_joints.codec` and grouped per cycle counter b
 `CycleAssembler`. Lifecycle and reconnect come from `drivers.base.DeviceDriver`; a watchdog
 reopens the bus when no complete vector arrived for `silence_timeout_s` (python-can's socketcand
 client cannot see a closed TCP connection, so silence is the only sign of it).
+
+Threads: frames are decoded and assembled on python-can's Notifier thread (several thousand
+frames a second per station would otherwise each wake the event loop); the thread publishes a
+finished vector by replacing `_latest` (one reference) and hands it to the loop only when a
+`next_joints` call is waiting. A receive error is handed to the loop, which owns the link.
 """
 
 from __future__ import annotations
@@ -87,19 +92,25 @@ class CanJointConfig:
 
 
 class _Listener(can.Listener):
-    """Forwards messages of one bus generation to the reader (called on the event loop)."""
+    """Forwards messages of one bus generation to the reader (called on the Notifier thread)."""
 
-    def __init__(self, reader: CanJointReader, generation: int) -> None:
+    def __init__(
+        self, reader: CanJointReader, generation: int, loop: asyncio.AbstractEventLoop
+    ) -> None:
         self._reader = reader
         self._generation = generation
+        self._loop = loop
 
     def on_message_received(self, msg: can.Message) -> None:
         if self._generation == self._reader._generation:
             self._reader._on_message(msg)
 
     def on_error(self, exc: Exception) -> None:
+        self._loop.call_soon_threadsafe(self._lost, f"bus receive failed: {exc}")
+
+    def _lost(self, reason: str) -> None:
         if self._generation == self._reader._generation:
-            self._reader._link_lost(f"bus receive failed: {exc}")
+            self._reader._link_lost(reason)
 
 
 class CanJointReader(DeviceDriver):
@@ -114,6 +125,7 @@ class CanJointReader(DeviceDriver):
         self._generation = 0
         self._latest: JointVector | None = None
         self._last_progress_mono_s = 0.0
+        self._loop: asyncio.AbstractEventLoop | None = None
         self._waiters: list[asyncio.Future[JointVector]] = []
         self._watchdog: asyncio.Task[None] | None = None
         self._nmt: dict[int, tuple[int, float]] = {}
@@ -211,8 +223,9 @@ class CanJointReader(DeviceDriver):
         self._generation += 1
         self._bus = bus
         self._assembler.reset()
+        self._loop = asyncio.get_running_loop()
         self._notifier = can.Notifier(
-            bus, [_Listener(self, self._generation)], timeout=0.1, loop=asyncio.get_running_loop()
+            bus, [_Listener(self, self._generation, self._loop)], timeout=0.1
         )
         self._last_progress_mono_s = time.monotonic()
         log.info("%s: opened %s channel %s", self.name, self.config.interface, self.config.channel)
@@ -227,7 +240,7 @@ class CanJointReader(DeviceDriver):
             with contextlib.suppress(can.CanError, OSError):
                 bus.shutdown()
 
-    # ---------------------------------------------------------------- internals
+    # ---------------------------------------------------------------- internals (event loop)
     async def _create_bus(self) -> can.BusABC:
         """can.Bus() blocks (socketcand: TCP connect and handshake): run it in a thread."""
         cfg = self.config
@@ -284,6 +297,13 @@ class CanJointReader(DeviceDriver):
             f"drive fault on axes {list(vector.faulted_axes)} (first: axis {axis}, node {node})",
         )
 
+    def _deliver(self, vector: JointVector) -> None:
+        waiters, self._waiters = self._waiters, []
+        for fut in waiters:
+            if not fut.done():
+                fut.set_result(vector)
+
+    # ---------------------------------------------------------------- Notifier thread
     def _count_extra(self, key: str) -> None:
         extra = self._health.extra
         extra[key] = int(extra[key]) + 1  # type: ignore[call-overload]
@@ -329,10 +349,8 @@ class CanJointReader(DeviceDriver):
         if vector.faulted_axes and vector.faulted_axes != self._prev_faulted:
             self._health.error("device_errors", f"drive fault on axes {list(vector.faulted_axes)}")
         self._prev_faulted = vector.faulted_axes
-        waiters, self._waiters = self._waiters, []
-        for fut in waiters:
-            if not fut.done():
-                fut.set_result(vector)
+        if self._waiters and self._loop is not None:
+            self._loop.call_soon_threadsafe(self._deliver, vector)
 
 
 def _shutdown_late_bus(task: asyncio.Future[can.BusABC]) -> None:

@@ -1,9 +1,10 @@
 """The daemon's Zenoh interface (docs/zenoh-api.md): command queryables, publications, history.
 
-Zenoh calls the callbacks on its own threads; each callback only hands the query to the event
-loop (`call_soon_threadsafe`) and returns. Handlers run on the loop and reply there. Every
-payload is JSON with `"schema": 1`; a bad payload is an error reply, never an exception in the
-daemon.
+Zenoh calls the callbacks on its own threads. Commands that act are handed to the event loop
+(`run_coroutine_threadsafe`); their handlers run and reply there. `status` only reads: it is
+answered on the Zenoh thread from the daemon's snapshot (`StatusView`), which skips the hop to
+the loop. Every payload is JSON with `"schema": 1`; a bad payload is an error reply, never an
+exception in the daemon.
 """
 
 from __future__ import annotations
@@ -66,6 +67,7 @@ COMMANDS: dict[str, type[Command]] = {
 
 Handler = Callable[[str, Command], Awaitable[dict[str, Any]]]
 HistoryHandler = Callable[[str], list[tuple[str, dict[str, Any]]]]
+StatusView = Callable[[], dict[str, Any]]  # safe to call on any thread
 
 
 def parse_command(name: str, payload: bytes | None) -> Command:
@@ -102,12 +104,14 @@ class StationApi:
         loop: asyncio.AbstractEventLoop,
         handler: Handler,
         history: dict[str, HistoryHandler],
+        status: StatusView,
     ) -> None:
         self.session = session
         self.prefix = f"station/{station_id}"
         self.loop = loop
         self.handler = handler
         self.history = history
+        self.status = status
         self._entities: list[Any] = []
         self._publishers: dict[str, zenoh.Publisher] = {}
 
@@ -157,10 +161,22 @@ class StationApi:
 
     def _on_query(self, name: str, query: zenoh.Query) -> None:
         payload = query.payload.to_bytes() if query.payload is not None else None
+        if name == "status":
+            self._reply(name, query, self._status_reply(payload))
+            return
         asyncio.run_coroutine_threadsafe(self._answer(name, query, payload), self.loop)
 
+    def _status_reply(self, payload: bytes | None) -> dict[str, Any]:
+        try:
+            parse_command("status", payload)
+            return {"ok": True, **self.status()}
+        except (ValueError, UnicodeDecodeError) as exc:
+            return {"ok": False, "error": f"status: {exc}"}
+        except Exception as exc:  # a bug must not kill the Zenoh thread
+            log.exception("status failed")
+            return {"ok": False, "error": f"status: internal error: {exc}"}
+
     async def _answer(self, name: str, query: zenoh.Query, payload: bytes | None) -> None:
-        key = f"{self.prefix}/cmd/{name}"
         try:
             command = parse_command(name, payload)
             reply = {"ok": True, **await self.handler(name, command)}
@@ -169,6 +185,10 @@ class StationApi:
         except Exception as exc:  # a handler bug must not kill the daemon
             log.exception("command %s failed", name)
             reply = {"ok": False, "error": f"{name}: internal error: {exc}"}
+        self._reply(name, query, reply)
+
+    def _reply(self, name: str, query: zenoh.Query, reply: dict[str, Any]) -> None:
+        key = f"{self.prefix}/cmd/{name}"
         try:
             query.reply(key, dumps(reply), encoding=zenoh.Encoding.APPLICATION_JSON)
         except Exception:  # the querier may have gone (timeout)

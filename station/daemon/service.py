@@ -49,6 +49,7 @@ from station.zenoh_session import open_session
 log = logging.getLogger(__name__)
 RECONNECT_PERIOD_S = 2.0
 OUTBOX_PERIOD_S = 2.0
+DEVICE_HEALTH_REFRESH_S = 0.2  # age limit of the device health that `status` reports
 
 
 @dataclass
@@ -119,6 +120,9 @@ class StationDaemon:
         self.run_id: str | None = None
         self._background: list[asyncio.Task[None]] = []
         self._stopped = asyncio.Event()
+        # What `status` reads on Zenoh threads: replaced whole on the loop, never mutated.
+        self._device_health: tuple[str, dict[str, Any]] = ("", {})
+        self._active_calibrations: dict[str, dict[str, Any] | None] = {}
 
     # --- lifecycle ------------------------------------------------------------------------------
 
@@ -128,17 +132,21 @@ class StationDaemon:
         z = self.config.zenoh
         zfile = self.config_path.parent / z.config_file if z.config_file else None
         self.session = open_session(connect=self.connect or z.connect, config_file=zfile)
+        self._refresh_device_health()
+        self._refresh_active_calibrations()
         self.api = StationApi(
             self.session,
             self.id,
             loop,
             self.handle,
             {"results": self._history_results, "calibration": self._history_calibration},
+            self.status,
         )
         self.api.declare()
         self._background = [
             loop.create_task(self._reconnect_loop()),
             loop.create_task(self._outbox_loop()),
+            loop.create_task(self._device_health_loop()),
         ]
         if self.notifier.watchdog_s:
             self._background.append(loop.create_task(self._watchdog_loop()))
@@ -180,6 +188,19 @@ class StationDaemon:
             for device in self.drivers.all():
                 if not device.connected and not getattr(device, "_reconnect_task", None):
                     await self._connect(device)
+
+    async def _device_health_loop(self) -> None:
+        while True:
+            await asyncio.sleep(DEVICE_HEALTH_REFRESH_S)
+            self._refresh_device_health()
+
+    def _refresh_device_health(self) -> None:
+        health = {d.name: jsonable(d.health().as_dict()) for d in self.drivers.all()}
+        self._device_health = (utc_now(), health)
+
+    def _refresh_active_calibrations(self) -> None:
+        summaries = self.calibrations.active_summaries()
+        self._active_calibrations = {r.name: summaries.get(r.name) for r in self.config.robots}
 
     async def _watchdog_loop(self) -> None:
         assert self.notifier.watchdog_s
@@ -229,8 +250,6 @@ class StationDaemon:
             self.sm.check(name)
         except CommandRefused as exc:
             raise ValueError(str(exc)) from None
-        if name == "status":
-            return self.status()
         if name == "measure":
             assert isinstance(command, MeasureCommand)
             return self._start_measure(command.body_id)
@@ -263,7 +282,8 @@ class StationDaemon:
             self.calibrations.activate(command.robot, command.calibration_id, command.reason)
         except CalibrationStoreError as exc:
             raise ValueError(f"calibration_id: {exc}") from None
-        summary = self.calibrations.active_summaries()[command.robot]
+        self._refresh_active_calibrations()
+        summary = self._active_calibrations[command.robot]
         if self.api is not None:
             self.api.put(
                 f"calibration/{command.robot}", {"robot": command.robot, "calibration": summary}
@@ -277,17 +297,22 @@ class StationDaemon:
         return {"robot": command.robot, "calibration": summary}
 
     def status(self) -> dict[str, Any]:
-        summaries = self.calibrations.active_summaries()
-        active = {robot.name: summaries.get(robot.name) for robot in self.config.robots}
+        """The `status` reply. Called on Zenoh threads: it only reads references that the loop
+        replaces whole (state, prompt, snapshots); device health is at most
+        DEVICE_HEALTH_REFRESH_S old (`devices_t`)."""
+        state, reason = self.sm.snapshot()
+        prompt = self.operator.current
+        devices_t, devices = self._device_health
         return {
             "station": self.id,
-            "state": str(self.sm.state),
-            "reason": self.sm.reason,
+            "state": str(state),
+            "reason": reason,
             "cycle": self.cycle,
             "run_id": self.run_id,
-            "prompt": None if self.operator.current is None else self.operator.current.to_dict(),
-            "devices": {d.name: jsonable(d.health().as_dict()) for d in self.drivers.all()},
-            "calibrations": active,
+            "prompt": None if prompt is None else prompt.to_dict(),
+            "devices": devices,
+            "devices_t": devices_t,
+            "calibrations": self._active_calibrations,
         }
 
     def _start_measure(self, body_id: str | None) -> dict[str, Any]:
@@ -392,6 +417,7 @@ class StationDaemon:
         try:
             record = await run_calibration(method, proc, ins, cell, robots)
             stored = self.calibrations.add(method, robots, record)
+            self._refresh_active_calibrations()
             for robot in robots:
                 if self.api is not None:
                     self.api.put(

@@ -40,7 +40,6 @@ COMMANDS: dict[str, frozenset[State]] = {
     "calibrate": frozenset({State.IDLE}),
     "abort": frozenset({State.WAITING_FOR_BODY, State.MEASURING, State.CALIBRATING}),
     "ack": frozenset({State.CALIBRATING}),
-    "reset": frozenset({State.FAULT}),
     "activate": frozenset({State.IDLE}),
     "status": frozenset(State),
 }
@@ -58,14 +57,25 @@ class StateMachine:
     """The current state, with checked and logged transitions."""
 
     def __init__(self) -> None:
-        self.state = State.IDLE
-        self.reason = ""
+        self._current = (State.IDLE, "")
+
+    @property
+    def state(self) -> State:
+        return self._current[0]
+
+    @property
+    def reason(self) -> str:
+        return self._current[1]
+
+    def snapshot(self) -> tuple[State, str]:
+        """State and reason together (one reference: consistent when read from another thread)."""
+        return self._current
 
     def to(self, new: State, reason: str = "") -> None:
         if new not in TRANSITIONS[self.state]:
             raise IllegalTransition(f"{self.state} -> {new} is not in the transition table")
         log.info("state %s -> %s%s", self.state, new, f" ({reason})" if reason else "")
-        self.state, self.reason = new, reason
+        self._current = (new, reason)
 
     def check(self, command: str) -> None:
         """Raise CommandRefused unless `command` is accepted now."""
