@@ -18,7 +18,10 @@ Keys:
   share two cores with the simulator's renderer);
 - result_publish_latency_ms: from the result being complete (its `finished` time) to a
   subscriber receiving it (commit to SQLite first), median over the bodies;
-- rss_mb: stationd's resident memory after the cycles.
+- rss_mb: stationd's resident memory after the cycles (VmRSS); rss_anon_mb: the part of it
+  that is the process's own (RssAnon: heap, stacks), without the file-backed pages of the
+  shared libraries it maps (numpy, OpenCV, Pinocchio, zenoh), which are shared with other
+  processes and vary by some 20 MB with what the page cache holds.
 """
 
 from __future__ import annotations
@@ -60,11 +63,12 @@ def roundtrips_ms(session, key: str, n: int) -> list[float]:
     return out
 
 
-def rss_mb(pid: int) -> float:
+def rss_mb(pid: int, field: str = "VmRSS") -> float:
+    """A memory figure of /proc/PID/status in MB (VmRSS, RssAnon, RssFile)."""
     for line in Path(f"/proc/{pid}/status").read_text().splitlines():
-        if line.startswith("VmRSS:"):
+        if line.startswith(f"{field}:"):
             return int(line.split()[1]) / 1024
-    raise RuntimeError("no VmRSS")
+    raise RuntimeError(f"no {field} in /proc/{pid}/status")
 
 
 def cpu_s(pid: int) -> float:
@@ -166,6 +170,7 @@ def main() -> None:
             np.median([1e3 * (t - parse_utc(r["finished"])) for t, r in received])
         )
         figures["rss_mb"] = rss_mb(stack.procs["stationd"].pid)
+        figures["rss_anon_mb"] = rss_mb(stack.procs["stationd"].pid, "RssAnon")
     finally:
         stack.stop()
     report("bench_daemon (router, station-sim, stationd as processes)", figures, args.json)

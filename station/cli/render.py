@@ -31,13 +31,22 @@ def feature_label(feature: Mapping[str, Any]) -> str:
     return label
 
 
+SURFACE_NOTE = (
+    "surface points: dn only (their in-plane position is where the laser cross met the sheet, "
+    "not a property of the body)"
+)
+
+
 def result_table(result: Mapping[str, Any]) -> str:
-    """The features of a result as a table (deviations in mm, W), then the verdict line."""
+    """The features of a result as a table (deviations in mm, W), then the verdict line.
+
+    A surface point shows only its deviation along the normal: dx/dy/dz and |d| stay empty."""
     head = ("id", "name", "kind", "robot", "post", "status", "dx", "dy", "dz", "dn", "|d|", "tol")
     head += ("reason",)
     rows = [head]
-    for f in result.get("features", []):
-        dev = f.get("deviation_w_mm")
+    features = result.get("features", [])
+    for f in features:
+        dev = None if f.get("kind") == "surface" else f.get("deviation_w_mm")
         dist = None if dev is None else math.sqrt(sum(float(v) ** 2 for v in dev))
         rows.append(
             (
@@ -63,6 +72,8 @@ def result_table(result: Mapping[str, Any]) -> str:
         for r in rows
     ]
     lines.insert(1, "  ".join("-" * w for w in widths))
+    if any(f.get("kind") == "surface" for f in features):
+        lines.append(SURFACE_NOTE)
     lines.append("")
     lines.append(result_summary(result))
     return "\n".join(lines)

@@ -23,7 +23,7 @@ import zenoh
 from station.cli import stationctl
 from station.cli.connection import StationClient, StationError, station_id
 from station.cli.live import BarWriter
-from station.cli.render import progress_bar
+from station.cli.render import SURFACE_NOTE, progress_bar, result_table
 from station.zenoh_session import open_session
 
 STATION = "sim1"
@@ -294,6 +294,20 @@ def daemon():
 
 def ctl(daemon: FakeDaemon, *argv: str) -> int:
     return stationctl.main([argv[0], "--connect", daemon.endpoint, "--station", STATION, *argv[1:]])
+
+
+def test_result_table_shows_only_the_normal_deviation_of_a_surface_point():
+    hole = feature(1, "OK", [0.3, -0.4, 0.0], 0.1)
+    surface = feature(2, "OK", [4.5, 1.0, 0.25], 0.25, kind="surface")
+    lines = result_table(
+        result(1, "WSM1", "2026-12-13T04:00:41.000Z", [hole, surface])
+    ).splitlines()
+    hole_row, surface_row = lines[2].split(), lines[3].split()
+    assert hole_row[6:11] == ["+0.300", "-0.400", "+0.000", "+0.100", "0.500"]
+    assert surface_row[6:11] == ["-", "-", "-", "+0.250", "-"]
+    assert SURFACE_NOTE in lines
+    only_holes = result_table(result(1, "WSM1", "2026-12-13T04:00:41.000Z", [hole]))
+    assert SURFACE_NOTE not in only_holes
 
 
 def test_status(daemon, capsys):
