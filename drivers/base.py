@@ -86,6 +86,8 @@ class DeviceDriver(abc.ABC):
         self._health = Health(device=name)
         self._connected = asyncio.Event()
         self._closing = False
+        self._opening = False
+        self._lost_while_opening: str | None = None
         self._reconnect_task: asyncio.Task[None] | None = None
 
     # -- to implement -------------------------------------------------------------------------
@@ -169,6 +171,9 @@ class DeviceDriver(abc.ABC):
         """Called when the transport is gone: mark down, fail pending work, start reconnecting."""
         if self._closing:
             return
+        if self._opening:  # the transport failed before _open returned: the open fails
+            self._lost_while_opening = reason
+            return
         if self.connected:
             log.warning("%s: link lost: %s", self.name, reason)
         self._connected.clear()
@@ -179,8 +184,11 @@ class DeviceDriver(abc.ABC):
             self._reconnect_task = asyncio.get_running_loop().create_task(self._reconnect_loop())
 
     async def _open_once(self) -> None:
+        self._opening, self._lost_while_opening = True, None
         try:
             await asyncio.wait_for(self._open(), self.link.connect_timeout_s)
+            if self._lost_while_opening is not None:
+                raise Disconnected(self.name, f"lost while opening: {self._lost_while_opening}")
         except TimeoutError:
             await self._close()
             message = f"connect: not done within {self.link.connect_timeout_s} s"
@@ -195,6 +203,8 @@ class DeviceDriver(abc.ABC):
             message = f"connect: {exc}"
             self._health.last_error = message
             raise Disconnected(self.name, message) from exc
+        finally:
+            self._opening = False
         self._connected.set()
         self._health.connected = True
         self._health.ok()

@@ -10,7 +10,9 @@ client cannot see a closed TCP connection, so silence is the only sign of it).
 Threads: frames are decoded and assembled on python-can's Notifier thread (several thousand
 frames a second per station would otherwise each wake the event loop); the thread publishes a
 finished vector by replacing `_latest` (one reference) and hands it to the loop only when a
-`next_joints` call is waiting. A receive error is handed to the loop, which owns the link.
+`next_joints` call is waiting. A receive error is handed to the loop once per bus generation
+(the loop owns the link and reopens it); the thread then backs off instead of spinning on a
+dead bus. A frame whose handling raises is dropped, counted and logged with its traceback.
 """
 
 from __future__ import annotations
@@ -44,6 +46,10 @@ from drivers.errors import (
 )
 
 log = logging.getLogger(__name__)
+
+# After a receive error the Notifier thread pauses this long per further error until the loop
+# has closed the bus (python-can keeps calling recv() on an error it was told is handled).
+RECEIVE_ERROR_PAUSE_S = 0.1
 
 INTERFACES = ("socketcand", "socketcan", "pcan", "kvaser", "virtual")
 SOCKETCAND_GREETING = b"< hi >"
@@ -100,13 +106,24 @@ class _Listener(can.Listener):
         self._reader = reader
         self._generation = generation
         self._loop = loop
+        self._failed = False
 
     def on_message_received(self, msg: can.Message) -> None:
-        if self._generation == self._reader._generation:
+        if self._generation != self._reader._generation:
+            return
+        try:
             self._reader._on_message(msg)
+        except Exception as exc:  # a bug in handling one frame must not look like a dead bus
+            self._reader._health.error("protocol_errors", f"frame 0x{msg.arbitration_id:X}: {exc}")
+            log.exception("%s: frame 0x%X dropped", self._reader.name, msg.arbitration_id)
 
     def on_error(self, exc: Exception) -> None:
-        self._loop.call_soon_threadsafe(self._lost, f"bus receive failed: {exc}")
+        if self._failed:
+            time.sleep(RECEIVE_ERROR_PAUSE_S)
+            return
+        self._failed = True
+        with contextlib.suppress(RuntimeError):  # the loop is closed: nobody to tell
+            self._loop.call_soon_threadsafe(self._lost, f"bus receive failed: {exc}")
 
     def _lost(self, reason: str) -> None:
         if self._generation == self._reader._generation:
@@ -126,7 +143,8 @@ class CanJointReader(DeviceDriver):
         self._latest: JointVector | None = None
         self._last_progress_mono_s = 0.0
         self._loop: asyncio.AbstractEventLoop | None = None
-        self._waiters: list[asyncio.Future[JointVector]] = []
+        # (monotonic time of the call, future) of every waiting `next_joints`
+        self._waiters: list[tuple[float, asyncio.Future[JointVector]]] = []
         self._watchdog: asyncio.Task[None] | None = None
         self._nmt: dict[int, tuple[int, float]] = {}
         self._emcy: dict[int, int] = {}
@@ -153,7 +171,7 @@ class CanJointReader(DeviceDriver):
                 await self._watchdog
             self._watchdog = None
         await super().close()
-        for fut in self._waiters:
+        for _t, fut in self._waiters:
             if not fut.done():
                 fut.set_exception(Disconnected(self.name, "reader closed"))
         self._waiters.clear()
@@ -194,7 +212,8 @@ class CanJointReader(DeviceDriver):
     async def next_joints(self, timeout_s: float) -> JointVector:
         """Wait for the next vector completed after this call; DeviceTimeout after `timeout_s`."""
         fut: asyncio.Future[JointVector] = asyncio.get_running_loop().create_future()
-        self._waiters.append(fut)
+        waiter = (time.monotonic(), fut)
+        self._waiters.append(waiter)
         try:
             vector = await asyncio.wait_for(fut, timeout_s)
         except TimeoutError:
@@ -202,8 +221,8 @@ class CanJointReader(DeviceDriver):
             self._health.error("timeouts", message)
             raise DeviceTimeout(self.name, message) from None
         finally:
-            if fut in self._waiters:
-                self._waiters.remove(fut)
+            if waiter in self._waiters:
+                self._waiters.remove(waiter)
         self._raise_on_fault(vector)
         return vector
 
@@ -298,10 +317,14 @@ class CanJointReader(DeviceDriver):
         )
 
     def _deliver(self, vector: JointVector) -> None:
-        waiters, self._waiters = self._waiters, []
-        for fut in waiters:
-            if not fut.done():
+        """Resolve the waiters that called before `vector` was completed (the others wait on)."""
+        later = []
+        for t_called, fut in self._waiters:
+            if t_called > vector.t_received_mono_s:
+                later.append((t_called, fut))
+            elif not fut.done():
                 fut.set_result(vector)
+        self._waiters = later
 
     # ---------------------------------------------------------------- Notifier thread
     def _count_extra(self, key: str) -> None:

@@ -111,7 +111,8 @@ def status_text(status: Mapping[str, Any], station: str) -> str:
         lines.append(f"waiting for the operator: {prompt_text(prompt)}")
     devices = status.get("devices") or {}
     if devices:
-        lines.append("devices:")
+        as_of = status.get("devices_t")
+        lines.append(f"devices (health as of {as_of}):" if as_of else "devices:")
         width = max(len(str(n)) for n in devices)
         lines += [f"  {str(n).ljust(width)}  {health_text(h)}" for n, h in sorted(devices.items())]
     calibrations = status.get("calibrations") or {}

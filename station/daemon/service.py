@@ -11,6 +11,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import logging
+import sqlite3
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -114,15 +115,17 @@ class StationDaemon:
         self.notifier = Notifier()
         self.api: StationApi | None = None
         self.session = None
-        self.operator = ZenohOperator(publish=lambda p: self._publish("prompt", p))
+        self.operator = ZenohOperator(publish=self._publish_prompt)
         self.task: asyncio.Task[None] | None = None
         self.cycle: int | None = None
         self.run_id: str | None = None
         self._background: list[asyncio.Task[None]] = []
         self._stopped = asyncio.Event()
-        # What `status` reads on Zenoh threads: replaced whole on the loop, never mutated.
+        # The `status` reply, read on Zenoh threads: rebuilt whole on the loop whenever what it
+        # shows changes (and with fresh device health every DEVICE_HEALTH_REFRESH_S).
         self._device_health: tuple[str, dict[str, Any]] = ("", {})
         self._active_calibrations: dict[str, dict[str, Any] | None] = {}
+        self._status: dict[str, Any] = {}
 
     # --- lifecycle ------------------------------------------------------------------------------
 
@@ -163,6 +166,7 @@ class StationDaemon:
         if self.sm.state is not State.STOPPING:
             self.sm.to(State.STOPPING, "SIGTERM")
             self._publish_state()
+            self._refresh_status()
         for task in self._background:
             task.cancel()
         for device in self.drivers.all():
@@ -192,15 +196,37 @@ class StationDaemon:
     async def _device_health_loop(self) -> None:
         while True:
             await asyncio.sleep(DEVICE_HEALTH_REFRESH_S)
-            self._refresh_device_health()
+            try:
+                self._refresh_device_health()
+            except Exception:  # a bug here must not freeze the health that status shows
+                log.exception("device health refresh failed")
 
     def _refresh_device_health(self) -> None:
         health = {d.name: jsonable(d.health().as_dict()) for d in self.drivers.all()}
         self._device_health = (utc_now(), health)
+        self._refresh_status()
 
     def _refresh_active_calibrations(self) -> None:
         summaries = self.calibrations.active_summaries()
         self._active_calibrations = {r.name: summaries.get(r.name) for r in self.config.robots}
+        self._refresh_status()
+
+    def _refresh_status(self) -> None:
+        """Rebuild the `status` reply from the loop's state (one new dict, never mutated)."""
+        state, reason = self.sm.snapshot()
+        prompt = self.operator.current
+        devices_t, devices = self._device_health
+        self._status = {
+            "station": self.id,
+            "state": str(state),
+            "reason": reason,
+            "cycle": self.cycle,
+            "run_id": self.run_id,
+            "prompt": None if prompt is None else prompt.to_dict(),
+            "devices": devices,
+            "devices_t": devices_t,
+            "calibrations": self._active_calibrations,
+        }
 
     async def _watchdog_loop(self) -> None:
         assert self.notifier.watchdog_s
@@ -220,8 +246,17 @@ class StationDaemon:
             "state", {"state": str(self.sm.state), "reason": self.sm.reason, "t": utc_now()}
         )
 
+    def _publish_prompt(self, prompt: dict[str, Any]) -> None:
+        self._refresh_status()
+        self._publish("prompt", prompt)
+
+    def _clear_prompts(self) -> None:
+        self.operator.cancel_all()
+        self._refresh_status()
+
     def _to(self, state: State, reason: str = "") -> None:
         self.sm.to(state, reason)
+        self._refresh_status()
         self._publish_state()
         self.notifier.status(f"{state}{': ' + reason if reason else ''}")
 
@@ -297,23 +332,10 @@ class StationDaemon:
         return {"robot": command.robot, "calibration": summary}
 
     def status(self) -> dict[str, Any]:
-        """The `status` reply. Called on Zenoh threads: it only reads references that the loop
-        replaces whole (state, prompt, snapshots); device health is at most
-        DEVICE_HEALTH_REFRESH_S old (`devices_t`)."""
-        state, reason = self.sm.snapshot()
-        prompt = self.operator.current
-        devices_t, devices = self._device_health
-        return {
-            "station": self.id,
-            "state": str(state),
-            "reason": reason,
-            "cycle": self.cycle,
-            "run_id": self.run_id,
-            "prompt": None if prompt is None else prompt.to_dict(),
-            "devices": devices,
-            "devices_t": devices_t,
-            "calibrations": self._active_calibrations,
-        }
+        """The `status` reply, safe on any thread: the snapshot the loop last built, as of the
+        last change of state, prompt or calibrations; device health as of `devices_t` (at most
+        DEVICE_HEALTH_REFRESH_S old while the loop runs)."""
+        return self._status
 
     def _start_measure(self, body_id: str | None) -> dict[str, Any]:
         self.cycle = self.results.next_cycle()
@@ -371,6 +393,10 @@ class StationDaemon:
             log.error("cycle %d: %s", cycle, exc)
             self._to(State.FAULT, f"cycle {cycle}: {exc}")
             self._to(State.IDLE, f"cycle {cycle} failed: {exc}")
+        except Exception as exc:  # a bug must not leave the sequencer in `measuring`
+            log.exception("cycle %d: internal error", cycle)
+            self._to(State.FAULT, f"cycle {cycle}: internal error: {exc}")
+            self._to(State.IDLE, f"cycle {cycle} failed: internal error: {exc}")
 
     def _start_calibration(self, command: CalibrateCommand) -> dict[str, Any]:
         names = [r.name for r in self.config.robots]
@@ -416,23 +442,37 @@ class StationDaemon:
         )
         try:
             record = await run_calibration(method, proc, ins, cell, robots)
-            stored = self.calibrations.add(method, robots, record)
-            self._refresh_active_calibrations()
-            for robot in robots:
-                if self.api is not None:
-                    self.api.put(
-                        f"calibration/{robot}", {"robot": robot, "calibration": stored.summary()}
-                    )
-            self._to(State.IDLE, f"calibration {stored.id} stored")
         except asyncio.CancelledError:
+            self._clear_prompts()
             if self.sm.state is not State.STOPPING:
                 self._to(State.IDLE, f"calibration {run_id} aborted, nothing stored")
             raise
         except (CalibrationError, DeviceError) as exc:
+            self._clear_prompts()
             log.error("calibration %s failed: %s", run_id, exc)
             self._to(State.IDLE, f"calibration {run_id} failed, nothing stored: {exc}")
-        finally:
-            self.operator.cancel_all()
+            return
+        except Exception as exc:  # a bug must not leave the sequencer in `calibrating`
+            self._clear_prompts()
+            log.exception("calibration %s: internal error", run_id)
+            self._to(
+                State.IDLE, f"calibration {run_id} failed, nothing stored: internal error: {exc}"
+            )
+            return
+        self._clear_prompts()
+        try:
+            stored = self.calibrations.add(method, robots, record)
+        except (CalibrationStoreError, ValueError, sqlite3.Error) as exc:
+            log.error("calibration %s could not be stored: %s", run_id, exc)
+            self._to(State.IDLE, f"calibration {run_id} not stored: {exc}")
+            return
+        self._refresh_active_calibrations()
+        for robot in robots:
+            if self.api is not None:
+                self.api.put(
+                    f"calibration/{robot}", {"robot": robot, "calibration": stored.summary()}
+                )
+        self._to(State.IDLE, f"calibration {stored.id} stored")
 
     # --- history --------------------------------------------------------------------------------
 
