@@ -10,6 +10,7 @@ world (the sim operator). Everything is seeded by the world file.
 from __future__ import annotations
 
 import logging
+import socket
 import tomllib
 from dataclasses import dataclass
 from pathlib import Path
@@ -68,8 +69,44 @@ def load_programs(path: Path) -> dict[str, dict[int, list[float]]]:
     return out
 
 
+def free_or_any(port: int | None) -> int:
+    """`port` if nothing listens on it on 127.0.0.1, else 0 (the OS picks one)."""
+    if not port:
+        return 0
+    with socket.socket() as probe:
+        probe.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        try:
+            probe.bind(("127.0.0.1", port))
+        except OSError:
+            return 0
+    return port
+
+
+def previous_ports(endpoints: dict[str, Any] | None) -> dict[str, int]:
+    """TCP ports of an earlier run's endpoints file by device (`plc`, `can`, `r1.motion`, ...);
+    whatever is missing or malformed is left out."""
+    out: dict[str, int] = {}
+    if not isinstance(endpoints, dict):
+        return out
+
+    def take(name: str, entry: Any) -> None:
+        if isinstance(entry, dict) and isinstance(entry.get("port"), int):
+            out[name] = entry["port"]
+
+    take("plc", endpoints.get("plc"))
+    robots = endpoints.get("robots")
+    for robot, devices in (robots if isinstance(robots, dict) else {}).items():
+        if isinstance(devices, dict):
+            take(f"{robot}.motion", devices.get("motion"))
+            take(f"{robot}.camera", devices.get("camera"))
+            take("can", devices.get("joints"))
+    return out
+
+
 class SimCell:
-    """The simulated cell (see the module docstring)."""
+    """The simulated cell (see the module docstring). `ports` (device -> TCP port, see
+    `previous_ports`) asks for the ports of an earlier run, so that a daemon still running
+    finds the devices again after a restart of the sim, as it would find real ones."""
 
     def __init__(
         self,
@@ -78,8 +115,10 @@ class SimCell:
         time_scale: float = 1.0,
         bodies: list[str] | None = None,
         plc_watchdog_s: float = 1.0,
+        ports: dict[str, int] | None = None,
     ) -> None:
         self.world_file = Path(world_file)
+        self.ports = ports or {}
         self.world = World.from_file(self.world_file)
         self.run_dir = Path(run_dir)
         self.time_scale = time_scale
@@ -116,7 +155,10 @@ class SimCell:
         self._ports.append(port)
         self.arm_url = port.url
         names = list(w.robots)
-        self.can = SocketcandServer(channels=tuple(f"can{i}" for i in range(len(names))))
+        self.can = SocketcandServer(
+            channels=tuple(f"can{i}" for i in range(len(names))),
+            port=free_or_any(self.ports.get("can")),
+        )
         await self.can.start()
         for i, name in enumerate(names):
             rc = w.robot(name).config
@@ -132,6 +174,7 @@ class SimCell:
                 ),
                 can_sink=socketcand_sink(self.can, f"can{i}"),
                 on_motion=lambda event, name=name: self._on_motion(name, event),
+                modbus_port=free_or_any(self.ports.get(f"{name}.motion")),
             )
             await controller.start()
             self.robots[name] = controller
@@ -140,6 +183,7 @@ class SimCell:
             camera = SimCamera(
                 lambda exposure_us, name=name: w.render(name, exposure_us),
                 SimCameraConfig(exposure_us=int(sensor.exposure.exposure_us), time_scale=scale),
+                port=free_or_any(self.ports.get(f"{name}.camera")),
             )
             await camera.start()
             self.cameras[name] = camera
@@ -148,6 +192,7 @@ class SimCell:
                 bodies=self.bodies, time_scale=scale, station_watchdog_s=self.plc_watchdog_s
             ),
             on_body=self._on_body,
+            port=free_or_any(self.ports.get("plc")),
         )
         await self.plc.start()
         log.info("sim cell started: %s", self.endpoints())

@@ -23,7 +23,7 @@ from typing import Any
 
 import zenoh
 
-from sim_devices.cell import SimCell, vin
+from sim_devices.cell import SimCell, previous_ports, vin
 from sim_devices.world_config import load_world_config
 from station.config import ConfigError, load_station_config
 from station.zenoh_session import DEFAULT_ROUTER, open_session
@@ -133,8 +133,19 @@ async def run(args: argparse.Namespace) -> int:
         if args.endpoints
         else (world_file.parent / world.station_config).parent / station.devices.endpoints_file
     )
+    try:
+        session = open_session(connect=[args.connect])
+    except zenoh.ZError as exc:
+        print(
+            f"station-sim: cannot open the Zenoh session to {args.connect}: {exc}", file=sys.stderr
+        )
+        return 1
     bodies = [vin(i) for i in range(1, args.bodies + 1)]
-    cell = SimCell(world_file, endpoints.parent / "sim-run", args.time_scale, bodies)
+    try:  # serve on the ports of the previous run where they are free (a restart of the sim)
+        ports = previous_ports(json.loads(endpoints.read_text()))
+    except (OSError, ValueError):
+        ports = {}
+    cell = SimCell(world_file, endpoints.parent / "sim-run", args.time_scale, bodies, ports=ports)
     await cell.start()
     for fault in world.faults:
         log.warning("fault from config: %s", apply_control(cell, fault.model_dump()))
@@ -142,7 +153,6 @@ async def run(args: argparse.Namespace) -> int:
     endpoints.write_text(json.dumps(cell.endpoints(), indent=2) + "\n")
     print(f"station-sim: endpoints written to {endpoints}", flush=True)
     loop = asyncio.get_running_loop()
-    session = open_session(connect=[args.connect])
     operator = SimOperator(cell, session, station.station.id, loop)
 
     def on_control(query: zenoh.Query) -> None:

@@ -82,7 +82,9 @@ def parse_command(name: str, payload: bytes | None) -> Command:
         raise ValueError(f"payload is not JSON: {exc}") from None
     if not isinstance(data, dict):
         raise ValueError(f"payload must be a JSON object, got {type(data).__name__}")
-    data.pop("schema", None)
+    schema = data.pop("schema", SCHEMA)
+    if schema != SCHEMA or isinstance(schema, bool):
+        raise ValueError(f"payload.schema: this daemon speaks schema {SCHEMA}, got {schema!r}")
     try:
         return COMMANDS[name].model_validate(data)
     except ValidationError as exc:
@@ -164,6 +166,11 @@ class StationApi:
         if name == "status":
             self._reply(name, query, self._status_reply(payload))
             return
+        key, selector = f"{self.prefix}/cmd/{name}", str(query.key_expr)
+        if selector != key:  # a wildcard get (a key browser) must not start or abort anything
+            error = f"{name}: a command takes its exact key {key}; {selector} was not carried out"
+            self._reply(name, query, {"ok": False, "error": error})
+            return
         asyncio.run_coroutine_threadsafe(self._answer(name, query, payload), self.loop)
 
     def _status_reply(self, payload: bytes | None) -> dict[str, Any]:
@@ -199,12 +206,27 @@ class StationApi:
         self.loop.call_soon_threadsafe(self._answer_history, kind, query, selector)
 
     def _answer_history(self, kind: str, query: zenoh.Query, selector: str) -> None:
+        """One reply per record whose key the selector matches (an exact record key included);
+        records but none that matches: one error reply saying how the keys are built."""
         base = f"{self.prefix}/history/{kind}/"
         rest = selector[len(base) :] if selector.startswith(base) else "**"
         try:
-            for key_suffix, payload in self.history[kind](rest):
-                query.reply(
-                    base + key_suffix, dumps(payload), encoding=zenoh.Encoding.APPLICATION_JSON
+            wanted = zenoh.KeyExpr(selector)
+            rows = self.history[kind](rest)
+            replied = 0
+            for key_suffix, payload in rows:
+                key = base + key_suffix
+                if wanted.intersects(zenoh.KeyExpr(key)):
+                    query.reply(key, dumps(payload), encoding=zenoh.Encoding.APPLICATION_JSON)
+                    replied += 1
+            if rows and not replied:
+                shape = "<body_id>/<result_id>" if kind == "results" else "<robot>/<cal_id>"
+                error = (
+                    f"history: no record key matches {selector}; records are on {base}{shape} "
+                    f"(list them with {base}**)"
+                )
+                query.reply_err(
+                    dumps({"ok": False, "error": error}), encoding=zenoh.Encoding.APPLICATION_JSON
                 )
         except Exception:
             log.exception("history query %s failed", selector)

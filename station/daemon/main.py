@@ -9,6 +9,8 @@ import signal
 import sys
 from collections.abc import Sequence
 
+import zenoh
+
 from station.config import ConfigError
 from station.daemon.service import StationDaemon
 
@@ -19,7 +21,13 @@ async def run(config: str, connect: list[str]) -> int:
     loop = asyncio.get_running_loop()
     for sig in (signal.SIGTERM, signal.SIGINT):
         loop.add_signal_handler(sig, stop.set)
-    await daemon.start()
+    try:
+        await daemon.start()
+    except zenoh.ZError as exc:
+        await daemon.stop("no Zenoh session")  # the devices it connected are closed again
+        endpoints = ", ".join(connect or daemon.config.zenoh.connect) or "the config's endpoints"
+        print(f"stationd: cannot open the Zenoh session to {endpoints}: {exc}", file=sys.stderr)
+        return 1
     await stop.wait()
     await daemon.stop()
     return 0

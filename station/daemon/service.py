@@ -12,6 +12,7 @@ import asyncio
 import contextlib
 import logging
 import sqlite3
+from collections.abc import Coroutine
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -41,7 +42,7 @@ from station.daemon.poses import pose_source
 from station.features import load_features
 from station.kinematics import load_robot_model
 from station.sdnotify import Notifier
-from station.sequencer.states import CommandRefused, State, StateMachine
+from station.sequencer.states import TRANSITIONS, CommandRefused, State, StateMachine
 from station.store.calibrations import CalibrationStore, CalibrationStoreError
 from station.store.results import ResultStore
 from station.vision.sensor import load_sensor_model
@@ -77,7 +78,9 @@ class ZenohOperator:
 
     def ack(self, command: AckCommand) -> None:
         future = self._waiting.get((command.run_id, command.seq))
-        if future is None or future.done():
+        if future is not None and future.done():
+            raise ValueError(f"seq: prompt {command.run_id}#{command.seq} is already acknowledged")
+        if future is None:
             waiting = [f"{r}#{s}" for r, s in self._waiting]
             raise ValueError(
                 f"seq: no prompt {command.run_id}#{command.seq} is waiting for an "
@@ -157,14 +160,14 @@ class StationDaemon:
         self.notifier.ready(f"idle, {len(self.config.robots)} robots")
         log.info("stationd %s ready", self.id)
 
-    async def stop(self) -> None:
+    async def stop(self, reason: str = "SIGTERM") -> None:
         self.notifier.stopping("stopping")
         if self.task is not None and not self.task.done():
             self.task.cancel()
             with contextlib.suppress(asyncio.CancelledError, Exception):
                 await self.task
         if self.sm.state is not State.STOPPING:
-            self.sm.to(State.STOPPING, "SIGTERM")
+            self.sm.to(State.STOPPING, reason)
             self._publish_state()
             self._refresh_status()
         for task in self._background:
@@ -337,10 +340,36 @@ class StationDaemon:
         DEVICE_HEALTH_REFRESH_S old while the loop runs)."""
         return self._status
 
+    def _start_task(self, work: Coroutine[Any, Any, None], label: str) -> None:
+        self.task = asyncio.get_running_loop().create_task(work)
+        self.task.add_done_callback(lambda task: self._task_ended(task, label))
+
+    def _task_ended(self, task: asyncio.Task[None], label: str) -> None:
+        """Safety net: a cycle or calibration that ended without returning the sequencer to
+        idle (cancelled before it ran its first line) does so here."""
+        if task.cancelled():
+            outcome = "cancelled before it started"
+        elif task.exception() is not None:  # the handlers catch everything; log what slipped
+            log.error("task ended with an error", exc_info=task.exception())
+            outcome = f"ended with an error: {task.exception()}"
+        else:
+            outcome = "ended"
+        running = (State.WAITING_FOR_BODY, State.MEASURING, State.CALIBRATING, State.ABORTING)
+        if self.sm.state in running:
+            self._clear_prompts()
+            if State.IDLE not in TRANSITIONS[self.sm.state]:
+                self._to(State.FAULT, f"{label} {outcome}")
+            self._to(State.IDLE, f"{label} {outcome}")
+
     def _start_measure(self, body_id: str | None) -> dict[str, Any]:
+        plc = self.drivers.plc
+        if not plc.connected:
+            raise ValueError(
+                f"the line PLC ({plc.name}) is not connected: {plc.health().last_error}"
+            )
         self.cycle = self.results.next_cycle()
         self._to(State.WAITING_FOR_BODY, f"cycle {self.cycle}")
-        self.task = asyncio.get_running_loop().create_task(self._measure(self.cycle, body_id))
+        self._start_task(self._measure(self.cycle, body_id), f"cycle {self.cycle}")
         return {"cycle": self.cycle}
 
     def _robot_setups(self) -> dict[str, RobotSetup]:
@@ -410,8 +439,9 @@ class StationDaemon:
             )
         self.run_id = f"cal-{utc_now().replace(':', '').replace('.', '')}"
         self._to(State.CALIBRATING, f"{command.method} {','.join(command.robots)}")
-        self.task = asyncio.get_running_loop().create_task(
-            self._calibrate(self.run_id, command.method, command.robots)
+        self._start_task(
+            self._calibrate(self.run_id, command.method, command.robots),
+            f"calibration {self.run_id}",
         )
         return {"run_id": self.run_id}
 

@@ -49,6 +49,13 @@ class Stack:
 
     def start(self) -> None:
         self._spawn("router", ["-m", "station.tools.router", "--listen", self.endpoint])
+        self.start_sim()
+        self.start_daemon()
+
+    def start_sim(self) -> None:
+        """Start station-sim and wait until it has (re)written its endpoints file."""
+        endpoints = self.work / "var" / "sim1" / "endpoints.json"
+        before = endpoints.stat().st_mtime_ns if endpoints.exists() else None
         self._spawn(
             "sim",
             [
@@ -64,9 +71,11 @@ class Stack:
                 str(self.bodies),
             ],
         )
-        endpoints = self.work / "var" / "sim1" / "endpoints.json"
-        self._wait(lambda: endpoints.exists(), 20, "station-sim endpoints")
-        self.start_daemon()
+        self._wait(
+            lambda: endpoints.exists() and endpoints.stat().st_mtime_ns != before,
+            20,
+            "station-sim endpoints",
+        )
 
     def start_daemon(self) -> None:
         self._spawn(
@@ -118,8 +127,12 @@ class Stack:
         raise TimeoutError(f"state {state} not reached within {timeout_s} s: {status}")
 
     def kill_daemon(self) -> None:
-        self.procs["stationd"].send_signal(signal.SIGKILL)
-        self.procs["stationd"].wait(10)
+        self.kill("stationd")
+
+    def kill(self, name: str) -> None:
+        """SIGKILL one of the processes (a crash) and wait for it."""
+        self.procs[name].send_signal(signal.SIGKILL)
+        self.procs[name].wait(10)
 
     def stop(self) -> None:
         if self.session is not None:

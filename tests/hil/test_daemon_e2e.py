@@ -64,6 +64,7 @@ def test_calibrate_then_measure_gives_a_complete_result(stack):
         ("measure", {"body": "x"}, "payload.body: unknown field"),
         ("measure", {"body_id": "a/b"}, "payload.body_id: String should match pattern"),
         ("measure", {"body_id": 5}, "payload.body_id"),
+        ("measure", {"schema": 2}, "payload.schema: this daemon speaks schema 1, got 2"),
         ("calibrate", {"method": "magic", "robots": ["r1"]}, "payload.method: expected one of"),
         ("calibrate", {"method": "posture", "robots": ["r9"]}, "unknown robot(s) ['r9']"),
         ("ack", {"run_id": "x", "seq": 1}, "ack is not accepted in state idle"),
@@ -78,6 +79,26 @@ def test_bad_commands_get_error_replies_and_the_daemon_lives(shared_stack, comma
     assert reply is not None and reply["ok"] is False
     assert error in reply["error"], reply["error"]
     assert shared_stack.query("status")["state"] == "idle"
+
+
+def test_a_wildcard_get_carries_out_no_command(shared_stack):
+    replies = {}
+    for reply in shared_stack.session.get("station/sim1/cmd/*", payload=b"{}", timeout=5.0):
+        assert reply.ok is not None
+        replies[str(reply.ok.key_expr)] = json.loads(reply.ok.payload.to_string())
+    assert set(replies) == {
+        f"station/sim1/cmd/{c}"
+        for c in ("measure", "calibrate", "abort", "ack", "activate", "status")
+    }
+    assert replies["station/sim1/cmd/status"]["ok"] is True
+    measure = replies["station/sim1/cmd/measure"]
+    assert (
+        measure["ok"] is False
+        and "takes its exact key station/sim1/cmd/measure" in (measure["error"])
+    )
+    time.sleep(0.3)
+    assert shared_stack.query("status")["state"] == "idle"
+    assert shared_stack.history("results") == []
 
 
 def test_abort_mid_cycle(stack):
@@ -145,3 +166,48 @@ def test_an_older_calibration_is_activated_explicitly(stack):
     assert bad["ok"] is False and "does not cover robot r2" in bad["error"]
     bad = stack.query("activate", {"robot": "r9", "calibration_id": 1, "reason": "x"})
     assert bad["ok"] is False and "unknown robot 'r9'" in bad["error"]
+    # history: one record by its exact key, by a wildcard chunk, and a selector matching none
+    (exact,) = stack.history("calibration", "r1/2")
+    assert exact[0] == "station/sim1/history/calibration/r1/2" and exact[1]["id"] == 2
+    assert [k for k, _ in stack.history("calibration", "*/1")] == [
+        "station/sim1/history/calibration/r1/1"
+    ]
+    (err,) = list(stack.session.get("station/sim1/history/calibration", timeout=5.0))
+    assert err.ok is None
+    assert (
+        "records are on station/sim1/history/calibration/<robot>/<cal_id>"
+        in (json.loads(err.err.payload.to_string())["error"])
+    )
+
+
+def test_the_daemon_finds_a_restarted_sim_again(stack):
+    """The sim serves on its previous ports (as real devices keep their addresses), so the
+    running daemon reconnects every device without a restart."""
+
+    def connected() -> dict[str, bool]:
+        devices = stack.query("status")["devices"]
+        return {name: bool(h["connected"]) for name, h in devices.items()}
+
+    deadline = time.monotonic() + 20
+    while not all(connected().values()) and time.monotonic() < deadline:
+        time.sleep(0.2)
+    assert all(connected().values()), connected()
+    stack.kill("sim")
+    deadline = time.monotonic() + 10
+    while all(connected().values()) and time.monotonic() < deadline:
+        time.sleep(0.2)
+    assert not all(connected().values())  # the daemon saw the devices go
+    deadline = time.monotonic() + 10
+    while connected()["line_plc"] and time.monotonic() < deadline:
+        time.sleep(0.2)
+    refused = stack.query("measure")
+    assert refused["ok"] is False and "the line PLC (line_plc) is not connected" in refused["error"]
+    stack.start_sim()
+    deadline = time.monotonic() + 30
+    while not all(connected().values()) and time.monotonic() < deadline:
+        time.sleep(0.2)
+    assert all(connected().values()), connected()
+    assert stack.query("measure")["ok"]  # and it measures again (no calibration: NOT_MEASURED)
+    stack.wait_state("idle", 60)
+    ((_, result),) = stack.history("results")
+    assert {f["status"] for f in result["features"]} == {"NOT_MEASURED"}

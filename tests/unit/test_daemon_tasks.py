@@ -1,0 +1,64 @@
+"""The daemon's sequencer safety net, in process (no devices connected, no Zenoh)."""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import shutil
+from pathlib import Path
+
+from station.daemon.service import StationDaemon
+from station.sequencer.states import State
+
+CONFIG = Path(__file__).resolve().parents[2] / "config"
+
+
+def daemon_in(tmp_path: Path) -> StationDaemon:
+    """A daemon on a copy of the station config whose endpoints lead nowhere (never connected)."""
+    shutil.copytree(CONFIG, tmp_path / "config")
+    tcp = {"host": "127.0.0.1", "port": 9}
+    robots = {
+        f"r{i}": {
+            "motion": tcp,
+            "camera": tcp,
+            "joints": {"interface": "socketcand", **tcp, "channel": f"can{i - 1}"},
+        }
+        for i in range(1, 5)
+    }
+    endpoints = {"schema": 1, "tracker": {"url": "/nonexistent"}, "arm": {"url": "/nonexistent"}}
+    endpoints |= {"plc": tcp, "robots": robots}
+    (tmp_path / "var" / "sim1").mkdir(parents=True)
+    (tmp_path / "var" / "sim1" / "endpoints.json").write_text(json.dumps(endpoints))
+    return StationDaemon(tmp_path / "config" / "station.toml")
+
+
+def test_a_cycle_cancelled_before_it_ran_returns_the_station_to_idle(tmp_path):
+    daemon = daemon_in(tmp_path)
+
+    async def scenario() -> None:
+        daemon._to(State.WAITING_FOR_BODY, "cycle 7")
+        daemon._start_task(asyncio.sleep(10), "cycle 7")
+        daemon._to(State.ABORTING, "abort command")
+        daemon.task.cancel()  # before the task ran its first line: no handler of its own runs
+        await asyncio.sleep(0)
+        await asyncio.sleep(0)
+
+    asyncio.run(scenario())
+    assert daemon.sm.snapshot() == (State.IDLE, "cycle 7 cancelled before it started")
+    assert daemon.status()["state"] == "idle"
+
+
+def test_a_task_that_raises_leaves_no_running_state(tmp_path):
+    daemon = daemon_in(tmp_path)
+
+    async def broken() -> None:
+        raise ZeroDivisionError("a bug")
+
+    async def scenario() -> None:
+        daemon._to(State.WAITING_FOR_BODY, "cycle 8")
+        daemon._start_task(broken(), "cycle 8")
+        await asyncio.sleep(0.01)
+
+    asyncio.run(scenario())
+    state, reason = daemon.sm.snapshot()
+    assert state is State.IDLE and reason == "cycle 8 ended with an error: a bug"
