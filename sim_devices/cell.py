@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import logging
 import socket
-import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -24,6 +23,7 @@ from sim_devices.sim_plc import BodyEvent, SimLinePlc, SimPlcConfig
 from sim_devices.sim_robot import MotionEvent, SimRobotConfig, SimRobotController, socketcand_sink
 from sim_devices.socketcand_server import SocketcandServer
 from sim_devices.world import BeamBlocked, World
+from station.config import ConfigError, read_toml
 
 log = logging.getLogger(__name__)
 PROBE_NAME = "BALL6"
@@ -61,11 +61,22 @@ class _ArmSource:
 def load_programs(path: Path) -> dict[str, dict[int, list[float]]]:
     """Robot programs (controller joints in deg per posture number) by robot: the measuring
     postures and the calibration postures (sweeps, campaign) alike."""
-    data = tomllib.loads(path.read_text())
-    rows = data["postures"] + data.get("calibration_postures", [])
+    data = read_toml(path)
     out: dict[str, dict[int, list[float]]] = {}
-    for row in rows:
-        out.setdefault(row["robot"], {})[int(row["posture"])] = list(row["joints_deg"])
+    for table in ("postures", "calibration_postures"):
+        rows = data.get(table, [])
+        if not isinstance(rows, list):
+            raise ConfigError([f"{path}: {table}: expected a list of tables"])
+        for i, row in enumerate(rows):
+            try:
+                joints = [float(v) for v in row["joints_deg"]]
+                if len(joints) != 6:
+                    raise ValueError(f"joints_deg has {len(joints)} values, expected 6")
+                out.setdefault(str(row["robot"]), {})[int(row["posture"])] = joints
+            except KeyError as exc:
+                raise ConfigError([f"{path}: {table}[{i}].{exc.args[0]}: missing"]) from None
+            except (TypeError, ValueError) as exc:
+                raise ConfigError([f"{path}: {table}[{i}]: {exc}"]) from None
     return out
 
 

@@ -23,7 +23,8 @@ from typing import Any
 
 import zenoh
 
-from sim_devices.cell import SimCell, previous_ports, vin
+from sim_devices.cell import SimCell, load_programs, previous_ports, vin
+from sim_devices.world import World, WorldError
 from sim_devices.world_config import load_world_config
 from station.config import ConfigError, load_station_config
 from station.zenoh_session import DEFAULT_ROUTER, open_session
@@ -176,6 +177,22 @@ async def run(args: argparse.Namespace) -> int:
     return 0
 
 
+def check(world_file: Path) -> int:
+    """`--check`: build the world and load the robot programs, as a start would."""
+    try:
+        world = World.from_file(world_file)
+        load_station_config(world_file.resolve().parent / world.config.station_config)
+        load_programs(world_file.parent / "programs.toml")
+    except ConfigError as exc:
+        print("\n".join(exc.errors))
+        return 1
+    except WorldError as exc:
+        print(f"{world_file}: {exc}")
+        return 1
+    print("OK")
+    return 0
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="station-sim", description=__doc__.split("\n")[0])
     parser.add_argument("--config", required=True, help="world file (config/sim/world.toml)")
@@ -193,7 +210,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     )
     parser.add_argument("--bodies", type=int, default=3, help="bodies the sim PLC presents")
     parser.add_argument("--log-level", default="INFO")
+    parser.add_argument(
+        "--check",
+        action="store_true",
+        help="only check the world config and what it names (print OK or the errors), then exit",
+    )
     args = parser.parse_args(argv)
+    if args.check:
+        return check(Path(args.config))
     logging.basicConfig(
         level=args.log_level.upper(), format="%(asctime)s %(levelname)s %(name)s: %(message)s"
     )

@@ -20,6 +20,7 @@ from pydantic import (
     Field,
     ValidationError,
     field_validator,
+    model_validator,
 )
 
 from station.geometry import from_rpy
@@ -90,7 +91,10 @@ def describe_error(error: dict[str, Any]) -> str:
         return f"expected {_EXPECTED[kind]}, got {json.dumps(got, default=str)}"
     if kind == "literal_error":
         return f"expected one of {error['ctx']['expected']}, got {json.dumps(got, default=str)}"
-    return f"{error['msg']}, got {json.dumps(got, default=str)}"
+    message = str(error["msg"]).removeprefix("Value error, ")
+    if isinstance(got, dict | list):  # a whole table or list: the message says what is wrong
+        return message
+    return f"{message}, got {json.dumps(got, default=str)}"
 
 
 def format_validation_error(source: str, exc: ValidationError) -> list[str]:
@@ -110,9 +114,17 @@ def read_toml(path: Path) -> dict[str, Any]:
 
 
 def validate(source: str, data: dict[str, Any], model: type[M]) -> M:
-    """Validate parsed data against `model`, errors prefixed by `source`."""
+    """Validate parsed data against `model`, errors prefixed by `source`.
+
+    Strictly: a number written as a string ("600") or a boolean where a number belongs is an
+    error, not converted; an integer is a number. (JSON mode, so that TOML arrays are accepted
+    for tuples, which pydantic's strict Python mode refuses.)"""
     try:
-        return model.model_validate(data)
+        text = json.dumps(data, default=str)
+    except ValueError as exc:
+        raise ConfigError([f"{source}: {exc}"]) from None
+    try:
+        return model.model_validate_json(text, strict=True)
     except ValidationError as exc:
         raise ConfigError(format_validation_error(source, exc)) from None
 
@@ -150,6 +162,25 @@ class DeviceEntry(StrictModel):
     source: str | None = None
     timeout_s: float = Field(default=2.0, gt=0)
 
+    def lacks(self, *alternatives: tuple[str, ...]) -> str | None:
+        """None if the entry names an endpoint or has every field of one alternative, else what
+        it needs (e.g. "endpoint, or url")."""
+        if self.endpoint is not None:
+            return None
+        if any(all(getattr(self, f) is not None for f in fields) for fields in alternatives):
+            return None
+        return ", or ".join(["endpoint", *(" and ".join(fields) for fields in alternatives)])
+
+
+def _check_entries(owner: StrictModel, needs: dict[str, tuple[tuple[str, ...], ...]]) -> None:
+    problems = []
+    for name, alternatives in needs.items():
+        lacking = getattr(owner, name).lacks(*alternatives)
+        if lacking:
+            problems.append(f"{name}: needs {lacking}")
+    if problems:
+        raise ValueError("; ".join(problems))
+
 
 class RobotDevices(StrictModel):
     """A robot's devices: motion (Modbus TCP), joint readout (CAN), sensor camera."""
@@ -158,6 +189,18 @@ class RobotDevices(StrictModel):
     joints: DeviceEntry
     camera: DeviceEntry
     counts_per_deg: tuple[float, float, float, float, float, float] = (1000.0,) * 6
+
+    @model_validator(mode="after")
+    def _entries_say_where(self) -> RobotDevices:
+        _check_entries(
+            self,
+            {
+                "motion": (("host", "port"),),
+                "joints": (("interface", "channel"),),
+                "camera": (("host", "port"), ("source",)),
+            },
+        )
+        return self
 
 
 class RobotEntry(StrictModel):
@@ -178,6 +221,13 @@ class StationDevices(StrictModel):
     tracker: DeviceEntry
     arm: DeviceEntry
     plc: DeviceEntry
+
+    @model_validator(mode="after")
+    def _entries_say_where(self) -> StationDevices:
+        _check_entries(
+            self, {"tracker": (("url",),), "arm": (("url",),), "plc": (("host", "port"),)}
+        )
+        return self
 
 
 class ZenohSection(StrictModel):
@@ -232,8 +282,15 @@ def load_station_config(path: str | Path) -> StationConfig:
             ref = getattr(robot, field)
             if not (base / ref).is_file():
                 missing.append(f"{path}: robots[{i}].{field}: file not found: {base / ref}")
-    for field in ("features_file", "artefacts_file"):
-        ref = base / getattr(config, field)
+    optional = {
+        "calibration_postures_file": config.calibration_postures_file,
+        "zenoh.config_file": config.zenoh.config_file,
+    }
+    named = {"features_file": config.features_file, "artefacts_file": config.artefacts_file}
+    for field, ref_name in {**named, **optional}.items():
+        if ref_name is None:
+            continue
+        ref = base / ref_name
         if not ref.is_file():
             missing.append(f"{path}: {field}: file not found: {ref}")
     if missing:

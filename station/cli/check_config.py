@@ -11,8 +11,9 @@ from collections.abc import Callable
 from pathlib import Path
 
 from station.calibration.artefact_config import load_artefacts
+from station.calibration.method2_procedure import load_calibration_postures
 from station.config import ConfigError, load_station_config, read_toml
-from station.features import load_features
+from station.features import FeatureList, load_features
 from station.kinematics.model_config import load_robot_config
 from station.vision.sensor import load_sensor_model
 
@@ -28,21 +29,48 @@ def check_station(path: Path) -> None:
     for robot in config.robots:
         checks.append((load_robot_config, path.parent / robot.model_file))
         checks.append((load_sensor_model, path.parent / robot.sensor_file))
+    if config.calibration_postures_file:
+        checks.append((load_calibration_postures, path.parent / config.calibration_postures_file))
     seen: set[Path] = set()
     for loader, ref in checks:
         if ref.resolve() in seen:
             continue
         seen.add(ref.resolve())
         try:
-            loader(ref)
+            loaded = loader(ref)
         except ConfigError as exc:
             errors += exc.errors
+            continue
+        if isinstance(loaded, FeatureList):
+            errors += _features_on_robots(ref, loaded, [r.name for r in config.robots])
     if errors:
         raise ConfigError(errors)
 
 
+def _features_on_robots(path: Path, features: FeatureList, robots: list[str]) -> list[str]:
+    """Every feature must be measured by a robot of the station."""
+    known = ", ".join(robots)
+    return [
+        f"{path}: features[{i}].robot: {f.robot!r} is not a robot of the station ({known})"
+        for i, f in enumerate(features.features)
+        if f.robot not in robots
+    ]
+
+
+def check_world(path: Path) -> None:
+    """A simulated-world file: station/ does not read the simulator's configs."""
+    raise ConfigError(
+        [
+            f"{path}: a simulated-world config (it names station_config); the simulator checks "
+            f"it: station-sim --config {path} --check"
+        ]
+    )
+
+
 # kind -> (top-level key that identifies the kind, validator of a file of that kind)
 CONFIG_KINDS: dict[str, tuple[str, Callable[[Path], object]]] = {
+    "world": ("station_config", check_world),
+    "calibration-postures": ("calibration_posture", load_calibration_postures),
     "station": ("station", check_station),
     "robot": ("robot", load_robot_config),
     "sensor": ("camera", load_sensor_model),

@@ -30,6 +30,16 @@ name = "r2"
 model_file = "robot.toml"
 sensor_file = "sensor.toml"
 calibration_method = "kinematic"
+
+[[robots]]
+name = "r3"
+model_file = "robot.toml"
+sensor_file = "sensor.toml"
+
+[[robots]]
+name = "r4"
+model_file = "robot.toml"
+sensor_file = "sensor.toml"
 """
 
 
@@ -68,13 +78,29 @@ def test_good_config_prints_ok(tmp_path, capsys):
         ('state_dir = "var"', "", "station.state_dir: missing required field"),
         ('id = "s1"', 'id = "s1"\ncolour = "red"', "station.colour: unknown field"),
         ('id = "s1"', 'id = "s 1/x"', "station.id: String should match pattern"),
-        ('name = "r2"', 'name = "r1"', "robots: Value error, robot names must be unique"),
+        ('name = "r2"', 'name = "r1"', "robots: robot names must be unique, repeated: r1\n"),
+        # strict: a number written as a string or a boolean is not converted
+        (
+            'state_dir = "var"',
+            'state_dir = "var"\n[cycle]\nretries = "2"',
+            'cycle.retries: expected an integer, got "2"',
+        ),
+        (
+            'state_dir = "var"',
+            'state_dir = "var"\n[cycle]\nretries = true',
+            "cycle.retries: expected an integer, got true",
+        ),
+        (
+            'state_dir = "var"',
+            'state_dir = "var"\n[cycle]\nbody_timeout_s = "600"',
+            'cycle.body_timeout_s: expected a number, got "600"',
+        ),
     ],
 )
 def test_errors_name_file_and_path(tmp_path, capsys, old, new, expected):
     path = write(tmp_path, GOOD.replace(old, new))
     assert main(["check-config", str(path)]) == 1
-    out = capsys.readouterr().out
+    out = capsys.readouterr().out + "\n"
     assert f"{path}: {expected}" in out, out
 
 
@@ -123,3 +149,52 @@ def test_shipped_configs_are_valid():
         "sensors/line_cross_v1.toml",
     ):
         assert main(["check-config", str(CONFIG / name)]) == 0, name
+
+
+def shipped_copy(tmp_path: Path) -> Path:
+    shutil.copytree(CONFIG, tmp_path / "config")
+    return tmp_path / "config"
+
+
+@pytest.mark.parametrize(
+    "old, new, expected",
+    [
+        (
+            'tracker = { endpoint = "tracker" }',
+            "tracker = { }",
+            "devices: tracker: needs endpoint, or url",
+        ),
+        (
+            'camera = { endpoint = "robots.r2.camera" }',
+            'camera = { host = "127.0.0.1" }',
+            "robots[1].devices: camera: needs endpoint, or host and port, or source",
+        ),
+        (
+            'calibration_postures_file = "calibration_postures.toml"',
+            'calibration_postures_file = "nope.toml"',
+            "calibration_postures_file: file not found",
+        ),
+    ],
+)
+def test_station_config_names_what_the_daemon_would_refuse(tmp_path, capsys, old, new, expected):
+    station = shipped_copy(tmp_path) / "station.toml"
+    assert old in station.read_text()
+    station.write_text(station.read_text().replace(old, new))
+    assert main(["check-config", str(station)]) == 1
+    assert expected in capsys.readouterr().out
+
+
+def test_a_feature_of_an_unknown_robot_is_a_config_error(tmp_path, capsys):
+    config = shipped_copy(tmp_path)
+    features = config / "features.toml"
+    features.write_text(features.read_text().replace('robot = "r4"', 'robot = "r7"', 1))
+    assert main(["check-config", str(config / "station.toml")]) == 1
+    assert "].robot: 'r7' is not a robot of the station (r1, r2, r3, r4)" in capsys.readouterr().out
+
+
+def test_world_and_calibration_posture_files_are_recognised(capsys):
+    assert main(["check-config", str(CONFIG / "calibration_postures.toml")]) == 0
+    capsys.readouterr()
+    world = CONFIG / "sim" / "world.toml"
+    assert main(["check-config", str(world)]) == 1
+    assert f"station-sim --config {world} --check" in capsys.readouterr().out

@@ -72,7 +72,7 @@ def test_project_behind_camera_is_an_error(sensor):
         (
             "normal = [-0.006294, 0.877098, 0.48027]",
             "normal = [0.0, 2.0, 0.0]",
-            "lasers[0].normal: Value error, expected a unit vector",
+            "lasers[0].normal: expected a unit vector",
         ),
         ("fx_px = 3018.9", "fx_px = -1.0", "camera.fx_px"),
         ("origin_mm = [110.0, 110.0, 0.0]", "origin_mm = [110.0, 90.0, 0.0]", "origin_mm lies"),

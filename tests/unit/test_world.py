@@ -202,3 +202,23 @@ def test_operations_refused_in_the_wrong_state(world):
         world.H_w_s("r3")
     with pytest.raises(WorldError, match="no robot 'r9'"):
         world.robot("r9")
+
+
+def test_station_sim_check_validates_the_world_and_its_programs(tmp_path, capsys):
+    import shutil
+
+    from sim_devices.station_sim import main as station_sim
+
+    config = Path(__file__).resolve().parents[2] / "config"
+    assert station_sim(["--config", str(config / "sim" / "world.toml"), "--check"]) == 0
+    assert capsys.readouterr().out.strip() == "OK"
+    shutil.copytree(config, tmp_path / "config")
+    world = tmp_path / "config" / "sim" / "world.toml"
+    world.write_text(world.read_text().replace("seed = 2009", 'seed = "2009"'))
+    programs = tmp_path / "config" / "sim" / "programs.toml"
+    assert station_sim(["--config", str(world), "--check"]) == 1
+    assert f'{world}: seed: expected an integer, got "2009"' in capsys.readouterr().out
+    world.write_text(world.read_text().replace('seed = "2009"', "seed = 2009"))
+    programs.write_text(programs.read_text().replace("joints_deg", "joints", 1))
+    assert station_sim(["--config", str(world), "--check"]) == 1
+    assert f"{programs}: postures[0].joints_deg: missing" in capsys.readouterr().out
