@@ -19,10 +19,12 @@ def key_chunk(text: str) -> str:
 
 def name_list(text: str) -> list[str]:
     """`r1,r2` -> ["r1", "r2"]: a comma-separated list of key chunks (robot names)."""
-    names = [key_chunk(part.strip()) for part in text.split(",") if part.strip()]
-    if not names:
-        raise argparse.ArgumentTypeError("expected a comma-separated list of names, e.g. r1,r2")
-    return names
+    parts = [part.strip() for part in text.split(",")]
+    if not any(parts) or not all(parts):
+        raise argparse.ArgumentTypeError(
+            f"expected a comma-separated list of names without empty ones, e.g. r1,r2; got {text!r}"
+        )
+    return [key_chunk(part) for part in parts]
 
 
 def positive_int(text: str) -> int:

@@ -103,9 +103,13 @@ def status_text(status: Mapping[str, Any], station: str) -> str:
     reason = status.get("reason")
     lines = [f"station {station}: {state}" + (f" ({reason})" if reason else "")]
     if status.get("cycle") is not None:
-        lines.append(f"cycle: {status['cycle']}")
+        running = state in ("waiting_for_body", "measuring")
+        lines.append(f"{'cycle' if running else 'last cycle'}: {status['cycle']}")
     if status.get("run_id") is not None:
-        lines.append(f"calibration run: {status['run_id']}")
+        running = state == "calibrating"
+        lines.append(
+            f"{'calibration run' if running else 'last calibration run'}: {status['run_id']}"
+        )
     prompt = status.get("prompt")
     if prompt:
         lines.append(f"waiting for the operator: {prompt_text(prompt)}")

@@ -114,7 +114,15 @@ def run_fk(args: argparse.Namespace) -> int:
     model = load_robot_model(args.robot)
     q_ctrl = np.radians(_numbers(args.joints_deg, "--joints-deg", model.n_joints))
     kin = RobotKinematics(model)
-    H_b_f = kin.fk(model.joints_from_controller(q_ctrl))
+    q = model.joints_from_controller(q_ctrl)
+    outside = [
+        f"J{i + 1} {np.degrees(q[i]):.3f}° (limits {np.degrees(lo):.1f}..{np.degrees(hi):.1f}°)"
+        for i, (lo, hi) in enumerate(zip(model.q_min_rad, model.q_max_rad, strict=True))
+        if not lo <= q[i] <= hi
+    ]
+    if outside:  # the pose is still computed: FK is defined everywhere, the robot is not
+        print(f"warning: outside the joint limits: {', '.join(outside)}", file=sys.stderr)
+    H_b_f = kin.fk(q)
     out: dict[str, Any] = {"H_b_f": H_b_f.tolist(), "units": "mm"}
     if model.H_f_tool is not None:
         out["H_b_tool"] = (H_b_f @ model.H_f_tool).tolist()

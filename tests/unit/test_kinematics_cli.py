@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
+import argparse
 import json
 from pathlib import Path
 
 import numpy as np
 import pytest
 
+from station.cli.options import name_list
 from station.cli.stationctl import main
 from station.geometry import from_rpy
 from station.kinematics import (
@@ -120,3 +122,15 @@ def test_identify_reports_bad_rows_with_file_and_line(capsys, tmp_path: Path) ->
     csv.write_text("1,2,3,4,5,6,7,8,9\n" * 5)
     code, _, err = run(capsys, "identify", "--robot", str(UP50N), "--csv", str(csv))
     assert code == 1 and "need at least 9 poses" in err
+
+
+def test_fk_outside_the_joint_limits_warns_and_still_computes(capsys) -> None:
+    code, out, err = run(capsys, "fk", "--robot", str(UP50N), "--joints-deg", "0,0,0,0,0,400")
+    assert code == 0 and out is not None and "H_b_f" in out
+    assert "outside the joint limits: J6 400.000°" in err
+
+
+def test_name_lists_refuse_empty_names() -> None:
+    assert name_list("r1, r2") == ["r1", "r2"]
+    with pytest.raises(argparse.ArgumentTypeError, match="without empty ones"):
+        name_list("r1,,r2")
