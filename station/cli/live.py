@@ -6,10 +6,11 @@
   `--json` prints only the result payload on stdout. Exit 0 with a result (whatever its
   verdict), 1 when refused, when the station returns to idle or fault without a result, or at
   the timeout (default 600 s; the cycle itself goes on, `stationctl abort` stops it).
-- `calibrate --method posture|kinematic|kinematic_compensated --robots r1,r2 [--auto-ack]
-  [--watch] [--timeout S]`: sends `cmd/calibrate`, prints each `prompt` of the run; a prompt
-  that expects "ack" is acknowledged (`cmd/ack`) when the operator presses Enter, or at once
-  with `--auto-ack`, or not at all with `--watch` (another console or the sim operator acks);
+- `calibrate --method posture|kinematic|kinematic_compensated --robots r1,r2 [--watch]
+  [--timeout S]`: sends `cmd/calibrate`, prints each `prompt` of the run; a prompt that
+  expects "ack" is acknowledged (`cmd/ack`) when the operator presses Enter (an ack says the
+  action is done, so nothing acknowledges on its own), or not at all with `--watch` (another
+  console or the sim operator acks);
   a prompt that expects "points" is answered by the instrument (no ack). Rejected steps and
   step results from `progress` are printed as they come. Ends when the state returns to idle
   (exit 0 when every robot's `calibration/<robot>` arrived, printing the summaries) or fault
@@ -163,7 +164,7 @@ def run_calibrate(args: argparse.Namespace) -> int:
         reply = client.command("calibrate", {"method": args.method, "robots": robots})
         run_id = reply.get("run_id")
         print(f"calibration {run_id} ({args.method}, {', '.join(robots)}) started")
-        if not (args.auto_ack or args.watch):
+        if not args.watch:
             threading.Thread(target=_read_stdin, args=(events,), daemon=True).start()
         stored, ended = _follow_calibration(client, events, run_id, robots, args)
     for robot in robots:
@@ -207,11 +208,8 @@ def _follow_calibration(
         if what == "prompt" and msg.get("run_id") == run_id:
             print(prompt_text(msg), flush=True)
             if msg.get("expects") == "ack" and not args.watch:
-                if args.auto_ack:
-                    _ack(client, msg)
-                else:
-                    pending = msg
-                    print("  press Enter when done", flush=True)
+                pending = msg
+                print("  press Enter when done", flush=True)
             elif msg.get("expects") != "ack":
                 print(
                     f"  (answered by the {msg.get('instrument') or 'instrument'}: "
@@ -281,13 +279,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--robots", type=name_list, required=True, help="comma-separated robot names, e.g. r1,r2"
     )
-    who = p.add_mutually_exclusive_group()
-    who.add_argument(
-        "--auto-ack",
-        action="store_true",
-        help="acknowledge every prompt at once (scripted runs with a sim operator)",
-    )
-    who.add_argument(
+    p.add_argument(
         "--watch",
         action="store_true",
         help="only show prompts and progress; someone else acknowledges (e.g. the sim operator)",

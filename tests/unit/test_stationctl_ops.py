@@ -369,36 +369,6 @@ def test_measure_json_prints_only_the_result(daemon, capsys):
     assert cap.err == ""
 
 
-def test_calibrate_auto_ack(daemon, capsys):
-    n_before = len([c for c in daemon.received if c[0] == "ack"])
-    assert (
-        ctl(
-            daemon,
-            "calibrate",
-            "--method",
-            "posture",
-            "--robots",
-            "r1,r2",
-            "--auto-ack",
-            "--timeout",
-            "10",
-        )
-        == 0
-    )
-    out = capsys.readouterr().out
-    acks = [c for c in daemon.received if c[0] == "ack"][n_before:]
-    assert acks == [
-        ("ack", {"run_id": "cal-0001", "seq": 1}),
-        ("ack", {"run_id": "cal-0001", "seq": 3}),
-    ]
-    assert "[1] fiducials: Place the SMR in fiducial nest 1" in out
-    assert "[2] r1.plate: Probe sphere S1 with 12 points" in out
-    assert "(answered by the arm: 12 points)" in out
-    assert "r1.target: done rms_mm=0.012" in out
-    assert "r1: id=9 method=posture versions=r1:2" in out
-    assert "r2: id=9 method=posture versions=r2:2" in out
-
-
 class EnterAfterPrompt:
     """stdin of an operator who presses Enter shortly after each "ack" prompt is published."""
 
@@ -417,11 +387,23 @@ class EnterAfterPrompt:
 def test_calibrate_acks_on_enter(daemon, capsys, monkeypatch):
     daemon.ack_prompted.clear()  # set by an earlier run
     monkeypatch.setattr("sys.stdin", EnterAfterPrompt(daemon, 2))
-    assert ctl(daemon, "calibrate", "--method", "posture", "--robots", "r1", "--timeout", "10") == 0
+    n_before = len([c for c in daemon.received if c[0] == "ack"])
+    argv = ("calibrate", "--method", "posture", "--robots", "r1,r2", "--timeout", "10")
+    assert ctl(daemon, *argv) == 0
     out = capsys.readouterr().out
     assert out.count("press Enter when done") == 2
     assert "acknowledged [1]" in out and "acknowledged [3]" in out
+    acks = [c for c in daemon.received if c[0] == "ack"][n_before:]
+    assert acks == [
+        ("ack", {"run_id": "cal-0001", "seq": 1}),
+        ("ack", {"run_id": "cal-0001", "seq": 3}),
+    ]
+    assert "[1] fiducials: Place the SMR in fiducial nest 1" in out
+    assert "[2] r1.plate: Probe sphere S1 with 12 points" in out
+    assert "(answered by the arm: 12 points)" in out
+    assert "r1.target: done rms_mm=0.012" in out
     assert "r1: id=9 method=posture versions=r1:2" in out
+    assert "r2: id=9 method=posture versions=r2:2" in out
 
 
 def test_calibrate_watch_leaves_the_acks_to_another_operator(daemon, capsys):
