@@ -206,8 +206,10 @@ class StationApi:
         self.loop.call_soon_threadsafe(self._answer_history, kind, query, selector)
 
     def _answer_history(self, kind: str, query: zenoh.Query, selector: str) -> None:
-        """One reply per record whose key the selector matches (an exact record key included);
-        records but none that matches: one error reply saying how the keys are built."""
+        """One reply per record whose key the selector matches (an exact record key included),
+        or that lies below it (`…/results/<body_id>`: for a querier that accepts replies on any
+        key, as stationctl does); records but none the querier takes: one error reply saying
+        how the keys are built."""
         base = f"{self.prefix}/history/{kind}/"
         rest = selector[len(base) :] if selector.startswith(base) else "**"
         try:
@@ -216,9 +218,13 @@ class StationApi:
             replied = 0
             for key_suffix, payload in rows:
                 key = base + key_suffix
-                if wanted.intersects(zenoh.KeyExpr(key)):
+                if not (wanted.intersects(zenoh.KeyExpr(key)) or key.startswith(selector + "/")):
+                    continue
+                try:
                     query.reply(key, dumps(payload), encoding=zenoh.Encoding.APPLICATION_JSON)
-                    replied += 1
+                except zenoh.ZError:  # below the selector, and the querier takes matching keys only
+                    continue
+                replied += 1
             if rows and not replied:
                 shape = "<body_id>/<result_id>" if kind == "results" else "<robot>/<cal_id>"
                 error = (

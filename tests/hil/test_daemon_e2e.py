@@ -6,7 +6,9 @@ import json
 import time
 
 import pytest
+import zenoh
 
+from station.cli.stationctl import main as stationctl
 from station.tools.launch import Stack
 
 
@@ -172,6 +174,13 @@ def test_an_older_calibration_is_activated_explicitly(stack):
     assert [k for k, _ in stack.history("calibration", "*/1")] == [
         "station/sim1/history/calibration/r1/1"
     ]
+    below = stack.session.get(
+        "station/sim1/history/calibration/r1", accept_replies=zenoh.ReplyKeyExpr.ANY, timeout=5.0
+    )  # stationctl's form: everything below a robot (or a body id)
+    assert sorted(str(r.ok.key_expr) for r in below) == [
+        "station/sim1/history/calibration/r1/1",
+        "station/sim1/history/calibration/r1/2",
+    ]
     (err,) = list(stack.session.get("station/sim1/history/calibration", timeout=5.0))
     assert err.ok is None
     assert (
@@ -180,7 +189,7 @@ def test_an_older_calibration_is_activated_explicitly(stack):
     )
 
 
-def test_the_daemon_finds_a_restarted_sim_again(stack):
+def test_the_daemon_finds_a_restarted_sim_again(stack, capsys):
     """The sim serves on its previous ports (as real devices keep their addresses), so the
     running daemon reconnects every device without a restart."""
 
@@ -211,3 +220,8 @@ def test_the_daemon_finds_a_restarted_sim_again(stack):
     stack.wait_state("idle", 60)
     ((_, result),) = stack.history("results")
     assert {f["status"] for f in result["features"]} == {"NOT_MEASURED"}
+    # stationctl reads that body's history as an operator would
+    argv = ["results", "--connect", stack.endpoint, "--station", "sim1", "--json"]
+    assert stationctl([*argv, "--body-id", result["body_id"]]) == 0
+    (listed,) = json.loads(capsys.readouterr().out)
+    assert listed["result_id"] == result["result_id"]
