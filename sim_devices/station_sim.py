@@ -125,6 +125,18 @@ def apply_control(cell: SimCell, request: dict[str, Any]) -> dict[str, Any]:
     return {"ok": True, "device": device, "fault": fault, "on": on}
 
 
+def next_bodies(counter: Path, n: int) -> list[str]:
+    """The next n VINs of the simulated line: numbering goes on from the last run's (kept in
+    `counter`), so a restarted sim does not present body ids the station has measured already."""
+    try:
+        last = int(counter.read_text().strip())
+    except (OSError, ValueError):
+        last = 0
+    counter.parent.mkdir(parents=True, exist_ok=True)
+    counter.write_text(f"{last + n}\n")
+    return [vin(i) for i in range(last + 1, last + n + 1)]
+
+
 async def run(args: argparse.Namespace) -> int:
     world_file = Path(args.config).resolve()
     world = load_world_config(world_file)
@@ -141,7 +153,7 @@ async def run(args: argparse.Namespace) -> int:
             f"station-sim: cannot open the Zenoh session to {args.connect}: {exc}", file=sys.stderr
         )
         return 1
-    bodies = [vin(i) for i in range(1, args.bodies + 1)]
+    bodies = next_bodies(endpoints.parent / "sim-run" / "last_vin.txt", args.bodies)
     try:  # serve on the ports of the previous run where they are free (a restart of the sim)
         ports = previous_ports(json.loads(endpoints.read_text()))
     except (OSError, ValueError):

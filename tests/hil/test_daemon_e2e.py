@@ -220,6 +220,8 @@ def test_the_daemon_finds_a_restarted_sim_again(stack, capsys):
     stack.wait_state("idle", 60)
     ((_, result),) = stack.history("results")
     assert {f["status"] for f in result["features"]} == {"NOT_MEASURED"}
+    first_vin_of_the_restarted_line = f"WSM{stack.bodies + 1:014d}"  # no VIN is presented twice
+    assert result["body_id"] == first_vin_of_the_restarted_line
     # stationctl reads that body's history as an operator would
     argv = ["results", "--connect", stack.endpoint, "--station", "sim1", "--json"]
     assert stationctl([*argv, "--body-id", result["body_id"]]) == 0
