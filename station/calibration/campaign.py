@@ -13,7 +13,8 @@ figure reported is the condition number σ_max/σ_min of J with unit-norm column
 flange in a sensible region, the cell layout must still be checked.
 
 Parameter layout (as `select_parameters` indexes it): base (tx, ty, tz, rx, ry, rz), SMR offset
-(x, y, z), then per joint (theta_offset, d, a, alpha, beta).
+(x, y, z), then per joint (theta_offset, d, a, alpha, beta), then per joint the gravity
+compliance (µrad per N·m).
 """
 
 from __future__ import annotations
@@ -73,7 +74,8 @@ class PoseCampaign:
 def identification_jacobian(
     model: RobotModel, Q_rad: np.ndarray, p_f_smr_mm: np.ndarray
 ) -> np.ndarray:
-    """d p_b / d x for every pose: (N, 3, 9 + 5n), base at identity (mm per mm / per rad).
+    """d p_b / d x for every pose: (N, 3, 9 + 6n), base at identity (mm per mm / per rad / per
+    µrad·N⁻¹·m⁻¹ of compliance).
 
     Base and SMR columns are analytic; joint parameters by central differences of fk_batch.
     A base transform in front only rotates every 3-row block, which leaves the singular values
@@ -83,7 +85,7 @@ def identification_jacobian(
     H = fk_batch(model, Q_rad)
     p = H[:, :3, :3] @ s + H[:, :3, 3]
     N, n = len(p), model.n_joints
-    J = np.zeros((N, 3, 9 + 5 * n))
+    J = np.zeros((N, 3, 9 + 6 * n))
     J[:, :, 0:3] = np.eye(3)
     for k in range(3):
         J[:, :, 3 + k] = np.cross(np.eye(3)[k], p)
@@ -97,6 +99,13 @@ def identification_jacobian(
                 Hd = fk_batch(model.replace(**{field: values}), Q_rad)
                 cols.append(Hd[:, :3, :3] @ s + Hd[:, :3, 3])
             J[:, :, 9 + 5 * i + k] = (cols[0] - cols[1]) / (2 * _FD_STEP)
+        cols = []
+        for sign in (1.0, -1.0):
+            c = np.array(model.compliance_rad_per_nm, dtype=float)
+            c[i] += sign * 1e-6 * _FD_STEP  # _FD_STEP µrad per N·m
+            Hd = fk_batch(model.replace(compliance_rad_per_nm=c), Q_rad)
+            cols.append(Hd[:, :3, :3] @ s + Hd[:, :3, 3])
+        J[:, :, 9 + 5 * n + i] = (cols[0] - cols[1]) / (2 * _FD_STEP)
     return J
 
 

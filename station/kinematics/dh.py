@@ -2,6 +2,10 @@
 
 Link i: `A_i = Rz(q_i + theta_offset_i) · M_i` with the constant part
 `M_i = Tz(d_i) · Tx(a_i) · Rx(alpha_i) · Ry(beta_i)`.
+
+Gravity compliance: a model with non-zero `compliance_rad_per_nm` is evaluated at the deflected
+joints q + Δq, Δq_i = c_i · τ_i(q), where τ_i is the gravity torque (N·m) of links i..n about
+joint i's axis from the nominal mass model, on the rigid chain at q, base z up.
 """
 
 from __future__ import annotations
@@ -49,11 +53,14 @@ def check_joint_batch(model: RobotModel, Q_rad: np.ndarray) -> np.ndarray:
     return Q
 
 
-def fk_batch(
-    model: RobotModel, Q_rad: np.ndarray, H_f_tool: np.ndarray | None = None
-) -> np.ndarray:
-    """H_b_f (or H_b_tool = H_b_f · H_f_tool) for every row of Q (N×n, rad) → (N, 4, 4), mm."""
-    Q = check_joint_batch(model, Q_rad)
+# Gravity in the base frame (mm/s²): the model's base z axis points up.
+GRAVITY_B_MM_S2 = np.array([0.0, 0.0, -9806.65])
+# kg·mm²/s² per N·m
+_NM = 1e6
+
+
+def _rigid_frames(model: RobotModel, Q: np.ndarray) -> np.ndarray:
+    """Top 3 rows of H_b_i, i = 0..n, of the rigid chain at Q (N×n) → (N, n+1, 3, 4)."""
     M = link_constants(model)
     theta = Q + model.theta_offset_rad
     c, s = np.cos(theta), np.sin(theta)
@@ -61,14 +68,53 @@ def fk_batch(
     # P holds the top 3 rows of the running product; right-multiplying by Rz mixes columns 0, 1.
     P = np.zeros((N, 3, 4))
     P[:, 0, 0] = P[:, 1, 1] = P[:, 2, 2] = 1.0
+    frames = [P]
     for i in range(model.n_joints):
         ci, si = c[:, i, None], s[:, i, None]
         col0 = P[:, :, 0].copy()
+        P = P.copy()
         P[:, :, 0] = ci * col0 + si * P[:, :, 1]
         P[:, :, 1] = ci * P[:, :, 1] - si * col0
         P = P @ M[i]
+        frames.append(P)
+    return np.stack(frames, axis=1)
+
+
+def gravity_torques_nm(model: RobotModel, Q_rad: np.ndarray) -> np.ndarray:
+    """Gravity torque (N·m) about each joint axis of the rigid chain at Q (N×n) → (N, n).
+
+    τ_i = z_{i-1} · Σ_{k≥i} (p_k − o_{i-1}) × m_k g, with p_k the centre of mass of link k.
+    """
+    Q = check_joint_batch(model, Q_rad)
+    F = _rigid_frames(model, Q)
+    com_b = np.einsum("nkab,kb->nka", F[:, 1:, :, :3], model.link_com_mm) + F[:, 1:, :, 3]
+    force = model.link_mass_kg[:, None] * GRAVITY_B_MM_S2  # (n, 3) kg·mm/s²
+    tau = np.zeros((len(Q), model.n_joints))
+    for i in range(model.n_joints):
+        z, o = F[:, i, :, 2], F[:, i, :, 3]
+        moment = np.cross(com_b[:, i:] - o[:, None], force[i:]).sum(axis=1)
+        tau[:, i] = np.einsum("na,na->n", z, moment) / _NM
+    return tau
+
+
+def deflected_joints(model: RobotModel, Q_rad: np.ndarray) -> np.ndarray:
+    """The joints the chain is at under gravity: Q + c ⊙ τ(Q) (Q itself for a rigid model)."""
+    Q = check_joint_batch(model, Q_rad)
+    if not model.compliant:
+        return Q
+    return Q + model.compliance_rad_per_nm * gravity_torques_nm(model, Q)
+
+
+def fk_batch(
+    model: RobotModel, Q_rad: np.ndarray, H_f_tool: np.ndarray | None = None
+) -> np.ndarray:
+    """H_b_f (or H_b_tool = H_b_f · H_f_tool) for every row of Q (N×n, rad) → (N, 4, 4), mm.
+
+    A compliant model is evaluated at its deflected joints (`deflected_joints`)."""
+    Q = deflected_joints(model, Q_rad)
+    N = len(Q)
     out = np.zeros((N, 4, 4))
-    out[:, :3, :] = P
+    out[:, :3, :] = _rigid_frames(model, Q)[:, -1]
     out[:, 3, 3] = 1.0
     if H_f_tool is not None:
         out = out @ np.asarray(H_f_tool, dtype=float)

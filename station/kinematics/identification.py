@@ -8,7 +8,11 @@ Measurement model, pose j with model joint angles q_j (rad) and tracker point p_
 Estimated: per joint Δtheta_offset, Δd, Δa, Δalpha (and Δbeta instead of Δd for a link whose two
 joint axes are parallel, Hayati's parameterisation: standard DH's d and common normal jump under a
 small misalignment of parallel axes), the tracker←base transform (6) and the SMR offset on the
-flange (3). H_0 comes from a rigid registration of the nominal prediction.
+flange (3). H_0 comes from a rigid registration of the nominal prediction. For the joints the
+model marks `identify_compliance`, also the joint's gravity compliance c_i (µrad per N·m): the
+chain is evaluated at q_i + c_i · τ_i(q) with τ from the model's nominal mass model on the
+corrected chain (`station.kinematics.dh.gravity_torques_nm`), exactly as the identified model's
+FK evaluates it, so the identified model bends as the robot does.
 
 Redundant parameters (exact, structural) are found from the column-normalised identification
 Jacobian at the nominal model over a fixed set of generic poses: parameters are taken in a
@@ -28,7 +32,7 @@ import numpy as np
 from scipy.optimize import least_squares
 
 from station.geometry import GeometryError, register_points
-from station.kinematics.dh import check_joint_batch, fk_batch
+from station.kinematics.dh import check_joint_batch, fk_batch, gravity_torques_nm
 from station.kinematics.errors import InsufficientDataError, UnidentifiableError
 from station.kinematics.robot_model import RobotModel
 
@@ -50,7 +54,8 @@ _BASE_FACTORS = (("trans", 0), ("trans", 1), ("trans", 2), ("rot", 0), ("rot", 1
 
 @dataclass(frozen=True)
 class _Layout:
-    """Names and kinds of the full parameter vector: base (6), SMR (3), 5 per joint."""
+    """Names and kinds of the full parameter vector: base (6), SMR (3), 5 per joint, then one
+    compliance per joint (µrad per N·m)."""
 
     names: tuple[str, ...]
     is_angle: np.ndarray
@@ -59,11 +64,26 @@ class _Layout:
     def of(cls, model: RobotModel) -> _Layout:
         names = [f"base.{b}" for b in _BASE] + [f"smr.{s}" for s in _SMR]
         names += [f"{j}.{p}" for j in model.joint_names for p in _JOINT]
+        names += [f"{j}.compliance_urad_per_nm" for j in model.joint_names]
         return cls(tuple(names), np.array([n.endswith("_deg") for n in names]))
 
     @staticmethod
     def joint_index(i: int, k: int) -> int:
         return 9 + 5 * i + k
+
+    @staticmethod
+    def compliance_index(n_joints: int, i: int) -> int:
+        return 9 + 5 * n_joints + i
+
+
+def _dh_deltas(model: RobotModel, x: np.ndarray) -> np.ndarray:
+    """The per-joint DH corrections of x, (n, 5)."""
+    return x[9 : 9 + 5 * model.n_joints].reshape(-1, 5)
+
+
+def _compliance(model: RobotModel, x: np.ndarray) -> np.ndarray:
+    """Joint compliances (rad per N·m) of the model corrected by x."""
+    return model.compliance_rad_per_nm + 1e-6 * x[9 + 5 * model.n_joints :]
 
 
 def _dh_vector(model: RobotModel) -> np.ndarray:
@@ -98,10 +118,14 @@ def _chain(
 
     for k, (kind, axis) in enumerate(_BASE_FACTORS):
         apply(kind, axis, x[k], k)
-    dh = _dh_vector(model) + x[9:].reshape(-1, 5)
+    dh = _dh_vector(model) + _dh_deltas(model, x)
+    # gravity torques (N·m) of the nominal mass model on the corrected rigid chain at Q: what the
+    # identified model's FK will use (their change with x is left out of the Jacobian)
+    tau = gravity_torques_nm(_apply_deltas(model, x, model.description), Q)
+    q = Q + _compliance(model, x) * tau
     for i in range(model.n_joints):
         for k, (kind, axis) in enumerate(_JOINT_FACTORS):
-            value = dh[i, k] + Q[:, i] if k == 0 else dh[i, k]
+            value = dh[i, k] + q[:, i] if k == 0 else dh[i, k]
             apply(kind, axis, value, _Layout.joint_index(i, k))
     s_f = x[6:9]
     p = o + R @ s_f
@@ -111,6 +135,10 @@ def _chain(
     J[:, :, 6:9] = R
     for index, kind, a, origin in axes:
         J[:, :, index] = a if kind == "trans" else np.cross(a, p - origin)
+    for i in range(model.n_joints):  # d p / d c_i = d p / d q_i · τ_i (µrad per N·m)
+        J[:, :, _Layout.compliance_index(model.n_joints, i)] = (
+            J[:, :, _Layout.joint_index(i, 0)] * 1e-6 * tau[:, i, None]
+        )
     return p, J
 
 
@@ -173,6 +201,14 @@ def select_parameters(model: RobotModel) -> tuple[list[int], list[FixedParameter
                 fixed.append(FixedParameter(name, "standard DH link: no rotation about y"))
             else:
                 candidates.append(idx)
+    for i in range(model.n_joints):
+        idx = _Layout.compliance_index(model.n_joints, i)
+        if model.identify_compliance[i]:
+            candidates.append(idx)
+        else:
+            held = 1e6 * model.compliance_rad_per_nm[i]
+            reason = "identify_compliance is off for this joint"
+            fixed.append(FixedParameter(layout.names[idx], f"{reason} (held at {held:g})"))
     x = np.zeros(len(layout.names))
     x[6:9] = _STRUCTURAL_SMR_MM
     _, J = _chain(model, np.eye(4), x, _generic_poses(model, _STRUCTURAL_POSES), True)
@@ -363,13 +399,14 @@ def _distances(model: RobotModel, H_0: np.ndarray, x: np.ndarray, Q: np.ndarray,
 
 
 def _apply_deltas(model: RobotModel, x: np.ndarray, description: str) -> RobotModel:
-    dh = _dh_vector(model) + x[9:].reshape(-1, 5)
+    dh = _dh_vector(model) + _dh_deltas(model, x)
     return model.replace(
         theta_offset_rad=dh[:, 0],
         d_mm=dh[:, 1],
         a_mm=dh[:, 2],
         alpha_rad=dh[:, 3],
         beta_rad=dh[:, 4],
+        compliance_rad_per_nm=_compliance(model, x),
         description=description,
     )
 
@@ -432,7 +469,9 @@ def identify(
 
     H_t_b = _base_transform(H_0, x)
     offset = np.zeros(len(x0))
-    offset[9:] = _dh_vector(model).reshape(-1)
+    n5 = 9 + 5 * model.n_joints
+    offset[9:n5] = _dh_vector(model).reshape(-1)
+    offset[n5:] = 1e6 * model.compliance_rad_per_nm
     start, value = x0 + offset, x + offset
     estimated = []
     for j, idx in enumerate(free):

@@ -12,6 +12,12 @@ the model's joint angle is `q = controller_sign · q_ctrl + controller_offset`.
 
 `[tool]` (optional) is the flange-to-tool transform H_f_tool: translation `xyz_mm` and rotation
 `rpy_deg` = (roll, pitch, yaw) with R = Rz(yaw)·Ry(pitch)·Rx(roll).
+
+Gravity compliance (optional, all zero by default): `mass_kg` and `com_mm` are the nominal mass
+of link i and its centre of mass in frame i (from the manufacturer's data and the tooling
+drawings); they give the gravity torque τ_i(q) about each joint (base z up). A joint with
+`compliance_urad_per_nm` c_i deflects by Δq_i = c_i · τ_i(q) (µrad per N·m); the kinematic
+identification estimates c_i for the joints marked `identify_compliance`.
 """
 
 from __future__ import annotations
@@ -41,6 +47,10 @@ class JointConfig(StrictModel):
     max_deg: Number
     controller_sign: Literal[1, -1] = 1
     controller_offset_deg: Number = 0.0
+    mass_kg: Number = Field(default=0.0, ge=0.0)
+    com_mm: tuple[Number, Number, Number] = (0.0, 0.0, 0.0)
+    compliance_urad_per_nm: Number = 0.0
+    identify_compliance: bool = False
 
     @model_validator(mode="after")
     def _limits_ordered(self) -> JointConfig:

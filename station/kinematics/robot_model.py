@@ -3,6 +3,7 @@
 Link i maps frame i into frame i-1:
 `A_i(q_i) = Rz(q_i + theta_offset_i) · Tz(d_i) · Tx(a_i) · Rx(alpha_i) · Ry(beta_i)`;
 `H_b_f(q) = A_1 · … · A_n` (base b = frame 0, flange f = frame n). beta = 0 is standard DH.
+A model with gravity compliance evaluates its chain at q + Δq(q) (see `station.kinematics.dh`).
 """
 
 from __future__ import annotations
@@ -34,6 +35,8 @@ _ARRAYS = (
     "q_max_rad",
     "controller_sign",
     "controller_offset_rad",
+    "link_mass_kg",
+    "compliance_rad_per_nm",
 )
 
 
@@ -42,6 +45,9 @@ class RobotModel:
     """Kinematic parameters, one entry per joint (arrays of shape (n,), read-only).
 
     `H_f_tool` is the flange-to-tool transform (None: no tool, the tool frame is the flange).
+    Gravity compliance: `link_mass_kg` (n,) and `link_com_mm` (n, 3, in frame i) are the nominal
+    mass model, `compliance_rad_per_nm` (n,) the joints' compliance (zero: rigid), and
+    `identify_compliance` (n,) the joints whose compliance the identification estimates.
     """
 
     name: str
@@ -57,11 +63,27 @@ class RobotModel:
     controller_offset_rad: np.ndarray
     H_f_tool: np.ndarray | None = None
     description: str = ""
+    link_mass_kg: np.ndarray | None = None
+    link_com_mm: np.ndarray | None = None
+    compliance_rad_per_nm: np.ndarray | None = None
+    identify_compliance: tuple[bool, ...] = ()
 
     def __post_init__(self) -> None:
         n = len(self.joint_names)
         if n < 1:
             raise KinematicsError(f"robot {self.name}: needs at least one joint")
+        for field in ("link_mass_kg", "compliance_rad_per_nm"):
+            if getattr(self, field) is None:
+                object.__setattr__(self, field, np.zeros(n))
+        com = np.zeros((n, 3)) if self.link_com_mm is None else np.array(self.link_com_mm, float)
+        if com.shape != (n, 3) or not np.all(np.isfinite(com)):
+            raise KinematicsError(f"robot {self.name}: link_com_mm: expected {n}×3 finite numbers")
+        com.setflags(write=False)
+        object.__setattr__(self, "link_com_mm", com)
+        flags = tuple(bool(v) for v in self.identify_compliance) or (False,) * n
+        if len(flags) != n:
+            raise KinematicsError(f"robot {self.name}: identify_compliance: expected {n} flags")
+        object.__setattr__(self, "identify_compliance", flags)
         for field in _ARRAYS:
             arr = np.array(getattr(self, field), dtype=float).reshape(-1)
             if arr.shape != (n,) or not np.all(np.isfinite(arr)):
@@ -83,6 +105,11 @@ class RobotModel:
     @property
     def n_joints(self) -> int:
         return len(self.joint_names)
+
+    @property
+    def compliant(self) -> bool:
+        """True when some joint deflects under gravity (non-zero compliance)."""
+        return bool(np.any(self.compliance_rad_per_nm))
 
     @property
     def tool(self) -> np.ndarray:
@@ -143,6 +170,10 @@ class RobotModel:
             controller_sign=col("controller_sign"),
             controller_offset_rad=np.radians(col("controller_offset_deg")),
             H_f_tool=tool,
+            link_mass_kg=col("mass_kg"),
+            link_com_mm=np.array([j.com_mm for j in joints], dtype=float),
+            compliance_rad_per_nm=1e-6 * col("compliance_urad_per_nm"),
+            identify_compliance=tuple(j.identify_compliance for j in joints),
         )
 
     def to_config(self) -> RobotModelConfig:
@@ -159,6 +190,10 @@ class RobotModel:
                 max_deg=float(np.degrees(self.q_max_rad[i])),
                 controller_sign=int(self.controller_sign[i]),
                 controller_offset_deg=float(np.degrees(self.controller_offset_rad[i])),
+                mass_kg=float(self.link_mass_kg[i]),
+                com_mm=tuple(float(v) for v in self.link_com_mm[i]),
+                compliance_urad_per_nm=float(1e6 * self.compliance_rad_per_nm[i]),
+                identify_compliance=self.identify_compliance[i],
             )
             for i in range(self.n_joints)
         ]

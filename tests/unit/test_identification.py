@@ -10,6 +10,7 @@ import pytest
 from station.geometry import from_rpy
 from station.kinematics import (
     InsufficientDataError,
+    RobotKinematics,
     RobotModel,
     UnidentifiableError,
     identify,
@@ -18,6 +19,7 @@ from station.kinematics import (
     save_robot_model,
     select_parameters,
 )
+from station.kinematics.dh import fk_batch
 
 UP50N = Path(__file__).resolve().parents[2] / "config" / "robots" / "up50n.toml"
 H_T_B_TRUE = from_rpy(0.02, -0.03, 2.4, np.array([3200.0, -1400.0, -650.0]))
@@ -129,7 +131,8 @@ def test_with_tracker_noise_compensation_cuts_holdout_error_at_least_fivefold(
 def test_redundant_parameters_are_detected_fixed_and_reported(nominal: RobotModel) -> None:
     free, fixed = select_parameters(nominal)
     reasons = {f.name: f.reason for f in fixed}
-    assert len(free) == 27  # 6 lines × 4 + 3 for the SMR point: position-only measurements
+    # 6 lines × 4 + 3 for the SMR point (position-only measurements), + the compliance of L, U
+    assert len(free) == 29
     assert reasons["S.theta_offset_deg"] == "redundant with base.rz_deg"
     assert reasons["S.d_mm"] == "redundant with base.tz_mm"
     for p in ("theta_offset_deg", "d_mm", "a_mm", "alpha_deg"):
@@ -137,14 +140,17 @@ def test_redundant_parameters_are_detected_fixed_and_reported(nominal: RobotMode
     assert reasons["L.d_mm"].startswith("Hayati link: axes of L and U are parallel")
     assert "L.beta_deg" not in reasons
     assert {f"{j}.beta_deg" for j in "SURBT"} <= set(reasons)
-    assert len(reasons) == 12 and len(free) + len(reasons) == 9 + 5 * 6  # base, SMR, 5 per joint
+    for j in "SRBT":
+        assert reasons[f"{j}.compliance_urad_per_nm"].startswith("identify_compliance is off")
+    # base, SMR, 5 per joint, 1 compliance per joint
+    assert len(reasons) == 16 and len(free) + len(reasons) == 9 + 5 * 6 + 6
 
     truth = with_dh_errors(nominal, seed=13)
     Q = poses(nominal, 40, 9)
     result = identify(nominal, Q, measure(truth, Q, 0.0, 10))
     names = {p.name for p in result.report.estimated}
     assert names.isdisjoint(reasons)
-    assert len(names) == 27
+    assert len(names) == 29
     # Fixed parameters keep their nominal values in the identified model.
     assert result.model.theta_offset_rad[0] == nominal.theta_offset_rad[0]
     assert result.model.d_mm[0] == nominal.d_mm[0] and result.model.d_mm[1] == nominal.d_mm[1]
@@ -154,7 +160,7 @@ def test_redundant_parameters_are_detected_fixed_and_reported(nominal: RobotMode
 
 def test_too_few_poses_is_an_error(nominal: RobotModel) -> None:
     Q = poses(nominal, 8, 11)
-    with pytest.raises(InsufficientDataError, match="need at least 9 poses"):
+    with pytest.raises(InsufficientDataError, match="need at least 10 poses"):
         identify(nominal, Q, measure(nominal, Q, 0.0, 12))
 
 
@@ -191,3 +197,30 @@ def test_identified_model_is_a_robot_model_like_any_other(
     P2 = predict_smr_points(again, result.H_t_b, result.p_f_smr_mm, Qh)
     assert np.abs(P1 - P2).max() < 1e-9
     assert np.abs(P1 - measure(truth, Qh, 0.0, 0)).max() < 1e-4
+
+
+def test_gravity_compliance_of_the_loaded_joints_is_identified(nominal: RobotModel) -> None:
+    """A robot that bends under gravity (L and U, 0.35 and 0.45 µrad per N·m: up to 0.25 mrad,
+    about 0.5 mm at the flange) on top of DH errors: noiseless data recover both compliances to
+    1 % and predict holdout poses to 1 µm (the torques of the truth's chain differ from the
+    identified chain's where a DH error sits in a parameter that is absorbed elsewhere); the rigid
+    identification cannot follow the bending."""
+    truth = with_dh_errors(nominal, seed=21).replace(
+        compliance_rad_per_nm=np.array([0.0, 0.35e-6, 0.45e-6, 0.0, 0.0, 0.0])
+    )
+    Q, Qh = poses(nominal, 60, 22), poses(nominal, 100, 23)
+    P, Ph = measure(truth, Q, 0.0, 24), measure(truth, Qh, 0.0, 25)
+    result = identify(nominal, Q, P, holdout_Q_rad=Qh, holdout_P_t_mm=Ph)
+    np.testing.assert_allclose(
+        result.model.compliance_rad_per_nm[1:3], [0.35e-6, 0.45e-6], rtol=1e-2
+    )
+    assert result.report.holdout_max_mm < 1e-3
+    rigid = identify(
+        nominal.replace(identify_compliance=(False,) * 6), Q, P, holdout_Q_rad=Qh, holdout_P_t_mm=Ph
+    )
+    assert rigid.report.holdout_max_mm > 100 * result.report.holdout_max_mm
+    # the identified model bends the same way in both FK paths
+    kin = RobotKinematics(result.model)
+    np.testing.assert_allclose(
+        np.stack([kin.fk(q) for q in Qh[:5]]), fk_batch(result.model, Qh[:5]), atol=1e-9
+    )

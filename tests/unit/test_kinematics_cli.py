@@ -121,7 +121,7 @@ def test_identify_reports_bad_rows_with_file_and_line(capsys, tmp_path: Path) ->
     assert code == 1 and f"{csv}:2: z_mm: expected a finite number, got 'x'" in err
     csv.write_text("1,2,3,4,5,6,7,8,9\n" * 5)
     code, _, err = run(capsys, "identify", "--robot", str(UP50N), "--csv", str(csv))
-    assert code == 1 and "need at least 9 poses" in err
+    assert code == 1 and "need at least 10 poses" in err
 
 
 def test_fk_outside_the_joint_limits_warns_and_still_computes(capsys) -> None:
