@@ -18,9 +18,10 @@ Redundant parameters (exact, structural) are found from the column-normalised id
 Jacobian at the nominal model over a fixed set of generic poses: parameters are taken in a
 priority order (base, SMR, then joints base to flange) and one is kept only if it raises the rank.
 For a 6R arm measured by position only this fixes theta_1 (≡ base r_z), d_1 (≡ base t_z) and all
-of link 6 (≡ SMR offset), and d of each Hayati link; 27 parameters remain. Whether the *data*
-excite the remaining ones is checked on the data's own Jacobian (condition number limit), then
-`scipy.optimize.least_squares` (Levenberg-Marquardt, analytic Jacobian) solves for them.
+of link 6 (≡ SMR offset), and d of each Hayati link; 27 parameters remain (29 with the UP50N's
+two compliances). Whether the *data* excite the remaining ones is checked on the data's own
+Jacobian (condition number limit), then `scipy.optimize.least_squares` (Levenberg-Marquardt,
+analytic Jacobian) solves for them.
 """
 
 from __future__ import annotations
