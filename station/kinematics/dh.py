@@ -59,8 +59,9 @@ GRAVITY_B_MM_S2 = np.array([0.0, 0.0, -9806.65])
 _NM = 1e6
 
 
-def _rigid_frames(model: RobotModel, Q: np.ndarray) -> np.ndarray:
-    """Top 3 rows of H_b_i, i = 0..n, of the rigid chain at Q (N×n) → (N, n+1, 3, 4)."""
+def _rigid_chain(model: RobotModel, Q: np.ndarray, every_frame: bool) -> np.ndarray:
+    """Top 3 rows of H_b_n (N, 3, 4) of the rigid chain at Q (N×n), or with `every_frame` of
+    H_b_i for i = 0..n (N, n+1, 3, 4)."""
     M = link_constants(model)
     theta = Q + model.theta_offset_rad
     c, s = np.cos(theta), np.sin(theta)
@@ -68,16 +69,16 @@ def _rigid_frames(model: RobotModel, Q: np.ndarray) -> np.ndarray:
     # P holds the top 3 rows of the running product; right-multiplying by Rz mixes columns 0, 1.
     P = np.zeros((N, 3, 4))
     P[:, 0, 0] = P[:, 1, 1] = P[:, 2, 2] = 1.0
-    frames = [P]
+    frames = [P.copy()] if every_frame else []
     for i in range(model.n_joints):
         ci, si = c[:, i, None], s[:, i, None]
         col0 = P[:, :, 0].copy()
-        P = P.copy()
         P[:, :, 0] = ci * col0 + si * P[:, :, 1]
         P[:, :, 1] = ci * P[:, :, 1] - si * col0
         P = P @ M[i]
-        frames.append(P)
-    return np.stack(frames, axis=1)
+        if every_frame:
+            frames.append(P)
+    return np.stack(frames, axis=1) if every_frame else P
 
 
 def gravity_torques_nm(model: RobotModel, Q_rad: np.ndarray) -> np.ndarray:
@@ -86,7 +87,7 @@ def gravity_torques_nm(model: RobotModel, Q_rad: np.ndarray) -> np.ndarray:
     τ_i = z_{i-1} · Σ_{k≥i} (p_k − o_{i-1}) × m_k g, with p_k the centre of mass of link k.
     """
     Q = check_joint_batch(model, Q_rad)
-    F = _rigid_frames(model, Q)
+    F = _rigid_chain(model, Q, every_frame=True)
     com_b = np.einsum("nkab,kb->nka", F[:, 1:, :, :3], model.link_com_mm) + F[:, 1:, :, 3]
     force = model.link_mass_kg[:, None] * GRAVITY_B_MM_S2  # (n, 3) kg·mm/s²
     tau = np.zeros((len(Q), model.n_joints))
@@ -114,7 +115,7 @@ def fk_batch(
     Q = deflected_joints(model, Q_rad)
     N = len(Q)
     out = np.zeros((N, 4, 4))
-    out[:, :3, :] = _rigid_frames(model, Q)[:, -1]
+    out[:, :3, :] = _rigid_chain(model, Q, every_frame=False)
     out[:, 3, 3] = 1.0
     if H_f_tool is not None:
         out = out @ np.asarray(H_f_tool, dtype=float)

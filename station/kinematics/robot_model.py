@@ -101,6 +101,7 @@ class RobotModel:
             H = check_transform(self.H_f_tool, "H_f_tool").copy()
             H.setflags(write=False)
             object.__setattr__(self, "H_f_tool", H)
+        object.__setattr__(self, "_compliant", bool(np.any(self.compliance_rad_per_nm)))
 
     @property
     def n_joints(self) -> int:
@@ -109,7 +110,7 @@ class RobotModel:
     @property
     def compliant(self) -> bool:
         """True when some joint deflects under gravity (non-zero compliance)."""
-        return bool(np.any(self.compliance_rad_per_nm))
+        return self._compliant  # type: ignore[attr-defined]
 
     @property
     def tool(self) -> np.ndarray:
