@@ -73,11 +73,11 @@ def _rigid_chain(model: RobotModel, Q: np.ndarray, every_frame: bool) -> np.ndar
     for i in range(model.n_joints):
         ci, si = c[:, i, None], s[:, i, None]
         col0 = P[:, :, 0].copy()
-        P[:, :, 0] = ci * col0 + si * P[:, :, 1]
+        P[:, :, 0] = ci * col0 + si * P[:, :, 1]  # in place: P is this loop's own array
         P[:, :, 1] = ci * P[:, :, 1] - si * col0
         P = P @ M[i]
         if every_frame:
-            frames.append(P)
+            frames.append(P.copy())
     return np.stack(frames, axis=1) if every_frame else P
 
 

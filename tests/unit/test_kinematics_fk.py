@@ -187,3 +187,40 @@ def test_controller_convention_round_trips() -> None:
     q = model.joints_from_controller(q_ctrl)
     np.testing.assert_allclose(q, np.radians([10, 70, -60, -40, 60, -60]))
     np.testing.assert_allclose(model.joints_to_controller(q), q_ctrl)
+
+
+def test_gravity_torques_and_deflection_match_a_plain_computation(up50n: RobotModel) -> None:
+    """τ_i = z_{i-1} · Σ_{k≥i} (c_k − o_{i-1}) × m_k g, written out with per-link DH products;
+    a compliant model's FK is the rigid FK at q + c·τ(q)."""
+    from station.kinematics.dh import fk_batch, gravity_torques_nm
+
+    g = np.array([0.0, 0.0, -9806.65])  # mm/s², base z up
+    Q = np.random.default_rng(3).uniform(-1.5, 1.5, (20, 6))
+    theta = Q + up50n.theta_offset_rad
+    expected = np.zeros_like(Q)
+    for row, th in enumerate(theta):
+        frames = [np.eye(4)]
+        for i in range(6):
+            one = dh_product(
+                up50n.a_mm[i : i + 1],
+                up50n.d_mm[i : i + 1],
+                up50n.alpha_rad[i : i + 1],
+                th[i : i + 1],
+            )
+            frames.append(frames[-1] @ one)
+        com = [
+            frames[k + 1][:3, :3] @ up50n.link_com_mm[k] + frames[k + 1][:3, 3] for k in range(6)
+        ]
+        for i in range(6):
+            z, o = frames[i][:3, 2], frames[i][:3, 3]
+            moment = sum(np.cross(com[k] - o, up50n.link_mass_kg[k] * g) for k in range(i, 6))
+            expected[row, i] = z @ moment / 1e6
+    assert np.abs(expected[:, 1]).max() > 100.0  # the mass model loads L
+    np.testing.assert_allclose(gravity_torques_nm(up50n, Q), expected, atol=1e-9)
+    c = np.array([0.0, 0.4e-6, 0.5e-6, 0.0, 0.0, 0.0])
+    bent = up50n.replace(compliance_rad_per_nm=c)
+    np.testing.assert_allclose(fk_batch(bent, Q), fk_batch(up50n, Q + c * expected), atol=1e-9)
+    kin = RobotKinematics(bent)
+    np.testing.assert_allclose(
+        kin.fk(Q[0]), fk_batch(up50n, Q[:1] + c * expected[:1])[0], atol=1e-9
+    )
