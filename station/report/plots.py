@@ -149,12 +149,15 @@ def _place_labels(
     return [out[i] for i in range(len(texts))]
 
 
+MIN_MAP_SPAN_MM = 200.0  # the map's scale when the features lie close together (or only one)
+
+
 def deviation_map(result: Mapping[str, Any], title: str) -> bytes:
     """PNG of the body's features on its top view (x–y, W), colour = tolerance share."""
     feats = result["features"]
     xy = np.array([f["nominal_w_mm"][:2] for f in feats], float)
     lo, hi = xy.min(axis=0), xy.max(axis=0)
-    span = hi[0] - lo[0]
+    span = max(float(hi[0] - lo[0]), float(hi[1] - lo[1]), MIN_MAP_SPAN_MM)
     fig = Figure(figsize=(13.0, 6.6))
     ax = fig.add_axes((0.065, 0.13, 0.81, 0.78))
     cax = fig.add_axes((0.895, 0.16, 0.016, 0.70))

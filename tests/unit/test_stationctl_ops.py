@@ -291,16 +291,20 @@ class ScriptedStation:
         self.to(State.IDLE, "calibration 9 stored")
 
 
-@pytest.fixture(scope="module")
-def daemon():
-    station = ScriptedStation(f"tcp/127.0.0.1:{free_port()}")
-    # the queryables' declarations reach the router asynchronously: wait until they answer
+def wait_reachable(station: ScriptedStation) -> None:
+    """The queryables' declarations reach the router asynchronously: wait until they answer."""
     probe = open_session("client", connect=[station.endpoint])
     deadline = time.monotonic() + WAIT_S
     while not list(probe.get(KEYS.command("status"), payload="{}", timeout=1)):
         assert time.monotonic() < deadline, "scripted station not reachable"
         time.sleep(0.05)
     probe.close()
+
+
+@pytest.fixture(scope="module")
+def daemon():
+    station = ScriptedStation(f"tcp/127.0.0.1:{free_port()}")
+    wait_reachable(station)
     yield station
     station.close()
 

@@ -7,7 +7,6 @@ import asyncio
 import csv
 import io
 import json
-import time
 from pathlib import Path
 
 import numpy as np
@@ -15,17 +14,16 @@ import pytest
 
 from station.api.models import State, StudyReply
 from station.api.server import StationApi
-from station.cli import stationctl
 from station.quality.studies import CSV_FIELDS, study_record
-from station.zenoh_session import open_session
 from tests.unit.test_stationctl_ops import (
-    KEYS,
     STATION,
     WAIT_S,
     ScriptedStation,
+    ctl,
     feature,
     free_port,
     result,
+    wait_reachable,
 )
 
 N_RESULTS = 30
@@ -95,18 +93,9 @@ def daemon():
         station.status,
     )
     station.api.declare()
-    probe = open_session("client", connect=[station.endpoint])
-    deadline = time.monotonic() + WAIT_S
-    while not list(probe.get(KEYS.command("status"), payload="{}", timeout=1)):
-        assert time.monotonic() < deadline, "scripted station not reachable"
-        time.sleep(0.05)
-    probe.close()
+    wait_reachable(station)
     yield station
     station.close()
-
-
-def ctl(daemon: ScriptedStation, *argv: str) -> int:
-    return stationctl.main([argv[0], "--connect", daemon.endpoint, "--station", STATION, *argv[1:]])
 
 
 def test_report_writes_html_and_png(daemon, tmp_path, capsys):
