@@ -136,16 +136,23 @@ def fit_line(P: np.ndarray) -> LineFit:
     return LineFit(point=c, direction=d, residuals_mm=r, rms_mm=_rms(r))
 
 
+def _algebraic_hypersphere(P: np.ndarray, what: str) -> tuple[np.ndarray, float]:
+    """Algebraic (Kåsa) fit |p|² + D·p + F = 0 in P's dimension: a start value for the
+    geometric fit. `what` names the shape ("circle", "sphere") in the error."""
+    n = P.shape[1]
+    A = np.column_stack([P, np.ones(len(P))])
+    b = -(P**2).sum(axis=1)
+    sol, *_ = np.linalg.lstsq(A, b, rcond=None)
+    center = -0.5 * sol[:n]
+    r2 = center @ center - sol[n]
+    if not np.isfinite(r2) or r2 <= 0:
+        raise GeometryError(f"{what} fit: points do not define a {what} (algebraic fit failed)")
+    return center, float(np.sqrt(r2))
+
+
 def _kasa_circle(P2: np.ndarray) -> tuple[np.ndarray, float]:
     """Algebraic circle x² + y² + D x + E y + F = 0 (start value for the geometric fit)."""
-    A = np.column_stack([P2, np.ones(len(P2))])
-    b = -(P2**2).sum(axis=1)
-    sol, *_ = np.linalg.lstsq(A, b, rcond=None)
-    center = -0.5 * sol[:2]
-    r2 = center @ center - sol[2]
-    if not np.isfinite(r2) or r2 <= 0:
-        raise GeometryError("circle fit: points do not define a circle (algebraic fit failed)")
-    return center, float(np.sqrt(r2))
+    return _algebraic_hypersphere(P2, "circle")
 
 
 def arc_span_deg(angles_rad: np.ndarray) -> float:
@@ -246,14 +253,7 @@ def fit_circle_3d(P: np.ndarray, min_arc_deg: float = MIN_ARC_DEG) -> CircleFit:
 
 def _sphere_free(P: np.ndarray) -> tuple[np.ndarray, float]:
     """Algebraic sphere |p|² + D·p + F = 0 (start value)."""
-    A = np.column_stack([P, np.ones(len(P))])
-    b = -(P**2).sum(axis=1)
-    sol, *_ = np.linalg.lstsq(A, b, rcond=None)
-    center = -0.5 * sol[:3]
-    r2 = center @ center - sol[3]
-    if not np.isfinite(r2) or r2 <= 0:
-        raise GeometryError("sphere fit: points do not define a sphere (algebraic fit failed)")
-    return center, float(np.sqrt(r2))
+    return _algebraic_hypersphere(P, "sphere")
 
 
 def _refine_sphere(
