@@ -94,10 +94,12 @@ class Hmi:
 def station(request, tmp_path_factory) -> Iterator[tuple[Stack, Hmi]]:
     """Router + station-sim (its operator acts but does not ack) + stationd + station-hmi.
 
-    The sim PLC presents the test module's `BODIES` bodies (default 20)."""
+    The sim PLC presents the test module's `BODIES` bodies (default 20), at its `TIME_SCALE`
+    (real seconds per device second; default 0.005)."""
     work = tmp_path_factory.mktemp("hmi")
     bodies = getattr(request.module, "BODIES", 20) + 5
-    stack = Stack(work, time_scale=0.005, bodies=bodies, sim_args=("--no-ack",))
+    scale = getattr(request.module, "TIME_SCALE", 0.005)
+    stack = Stack(work, time_scale=scale, bodies=bodies, sim_args=("--no-ack",))
     stack.start()
     hmi = None
     try:

@@ -1,10 +1,13 @@
 """Slow: a page open while many bodies are measured keeps its JS heap and DOM flat, and the
-state publications reach it quickly (HMI_SOAK_BODIES bodies, default 40)."""
+state publications reach it quickly (HMI_SOAK_BODIES bodies, default 40; the sim at
+HMI_SOAK_TIME_SCALE, default 0.005). Every HMI_SOAK_EVERY bodies (default 100) the footprint
+so far is printed (run with -s to follow a long soak)."""
 
 from __future__ import annotations
 
 import os
 import statistics
+import time
 
 import pytest
 
@@ -12,6 +15,8 @@ from tests.browser.conftest import TIMEOUT_S, check_latency_goal, login, state_d
 
 pytestmark = [pytest.mark.browser, pytest.mark.slow]
 BODIES = int(os.environ.get("HMI_SOAK_BODIES", "40"))
+TIME_SCALE = float(os.environ.get("HMI_SOAK_TIME_SCALE", "0.005"))
+EVERY = int(os.environ.get("HMI_SOAK_EVERY", "100"))
 WARMUP = 5
 HEAP_GROWTH_MAX = 2 * 1024 * 1024  # bytes, after garbage collection
 
@@ -42,8 +47,16 @@ def test_page_memory_stays_flat_over_many_bodies(station, browser):
     for _ in range(WARMUP):
         measure(stack, page, expect)
     heap0, nodes0, listeners0 = footprint(cdp)
-    for _ in range(BODIES - WARMUP):
+    start = time.monotonic()
+    for n in range(WARMUP + 1, BODIES + 1):
         measure(stack, page, expect)
+        if n % EVERY == 0:
+            heap, nodes, listeners = footprint(cdp)
+            print(
+                f"soak body {n}: heap {heap / 1e6:.2f} MB, nodes {nodes}, listeners {listeners}, "
+                f"{(time.monotonic() - start) / (n - WARMUP):.2f} s per body",
+                flush=True,
+            )
     heap1, nodes1, listeners1 = footprint(cdp)
     delays, to_hmi = state_delays_ms(page)
     q, q_hmi = statistics.quantiles(delays, n=20), statistics.quantiles(to_hmi, n=20)
