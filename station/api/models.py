@@ -217,6 +217,7 @@ class PromptPublication(_Open):
     points: int | None
     attempt: int
     redo_reason: str | None
+    picture: str | None = None  # the step's drawing: station/hmi/static/pictures/<picture>.svg
 
 
 class CalibrationSummary(_Open):

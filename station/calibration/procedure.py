@@ -20,6 +20,7 @@ from typing import Any, Literal, Protocol, TypeVar, overload
 import numpy as np
 
 from station.calibration.errors import CalibrationError
+from station.calibration.pictures import picture_name
 from station.clock import utc_now
 
 T = TypeVar("T")
@@ -32,7 +33,8 @@ class Prompt:
 
     `action` is machine-readable (`{"do": "place_smr", "location": ["fiducial", "2"]}`) so a
     sim operator can act on it; `text` is for a person. `expects`: "ack" — the operator confirms
-    when done; "points" — the arm's probe points are the answer (no ack needed).
+    when done; "points" — the arm's probe points are the answer (no ack needed). `picture`:
+    the drawing of the step (`station.calibration.pictures.picture_name` of the action).
     """
 
     run_id: str
@@ -45,6 +47,7 @@ class Prompt:
     points: int | None = None
     attempt: int = 1
     redo_reason: str | None = None
+    picture: str | None = None
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -125,6 +128,7 @@ class Procedure:
             points,
             self._attempt,
             self._reason,
+            picture_name(action),
         )
 
     async def ask(
