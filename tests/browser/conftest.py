@@ -33,6 +33,7 @@ CHROMIUM_ARGS = [
 ]
 VIEWPORT = {"width": 1280, "height": 800}
 TIMEOUT_S = 120.0 * float(os.environ.get("HMI_TEST_TIMEOUT_SCALE", "1"))
+SHOTS = os.environ.get("HMI_SCREENSHOTS")  # a directory: the tests save docs/img/hmi_*.png there
 USERS = {"olga": ("operator", "operator-pass-1"), "erik": ("engineer", "engineer-pass-1")}
 
 
@@ -143,6 +144,13 @@ def login(browser, hmi: Hmi, name: str):
     page.click("#login-submit")
     expect(page.locator("body")).to_have_attribute("data-ready", "1")
     return page
+
+
+def shot(page, name: str) -> None:
+    """Save the page as SHOTS/hmi_<name>.png when HMI_SCREENSHOTS is set."""
+    if SHOTS:
+        Path(SHOTS).mkdir(parents=True, exist_ok=True)
+        page.screenshot(path=str(Path(SHOTS) / f"hmi_{name}.png"))
 
 
 def post_from_page(page, name: str, payload: dict, csrf: bool = True) -> tuple[int, dict]:

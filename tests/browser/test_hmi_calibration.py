@@ -1,25 +1,18 @@
-"""Slow browser tests: a method-1 calibration acknowledged by clicking, a device fault in the
-health panel, and the screenshots of docs/img/hmi_*.png (with HMI_SCREENSHOTS=DIR)."""
+"""Slow browser tests: a method-1 calibration acknowledged by clicking (each prompt's picture
+shown), a device fault in the health panel, and the screenshots of docs/img/hmi_*.png (with
+HMI_SCREENSHOTS=DIR)."""
 
 from __future__ import annotations
 
 import json
-import os
 import time
-from pathlib import Path
 
 import pytest
 
-from tests.browser.conftest import TIMEOUT_S, feature_counts, login
+from station.hmi.pictures import OUT as PICTURES
+from tests.browser.conftest import SHOTS, TIMEOUT_S, feature_counts, login, shot
 
 pytestmark = [pytest.mark.browser, pytest.mark.slow]
-SHOTS = os.environ.get("HMI_SCREENSHOTS")
-
-
-def shot(page, name: str) -> None:
-    if SHOTS:
-        Path(SHOTS).mkdir(parents=True, exist_ok=True)
-        page.screenshot(path=str(Path(SHOTS) / f"hmi_{name}.png"))
 
 
 def test_engineer_calibrates_r1_acknowledging_every_prompt_then_measures(station, browser):
@@ -36,6 +29,10 @@ def test_engineer_calibrates_r1_acknowledging_every_prompt_then_measures(station
     page = login(browser, hmi, "erik")
     expect(page.locator("#state")).to_have_text("idle")
     before = stack.query("status")["calibrations"]["r1"]
+    prompts: list[dict] = []  # every prompt published, as a subscriber sees it
+    sub = stack.session.declare_subscriber(
+        stack.keys.prompt, lambda s: prompts.append(json.loads(s.payload.to_string()))
+    )
     page.select_option("#cal-method", "posture")
     page.check("#cal-robot-r1")
     page.click("#btn-calibrate")
@@ -46,6 +43,7 @@ def test_engineer_calibrates_r1_acknowledging_every_prompt_then_measures(station
     expect(page.locator("#btn-measure")).to_be_disabled()
 
     acked: list[int] = []
+    shown: dict[int, str | None] = {}  # seq -> the picture the page showed
     deadline = time.monotonic() + 4 * TIMEOUT_S
     ack = page.locator("#btn-ack")
     while time.monotonic() < deadline:
@@ -54,6 +52,11 @@ def test_engineer_calibrates_r1_acknowledging_every_prompt_then_measures(station
         if ack.is_visible() and ack.is_enabled():
             seq = int(page.locator("#prompt-seq").text_content())
             if seq not in acked:
+                page.wait_for_function(
+                    "() => { const i = document.querySelector('#prompt-picture');"
+                    " return i.complete && i.naturalWidth > 0 && !i.hidden; }"
+                )
+                shown[seq] = page.locator("#prompt-picture").get_attribute("data-picture")
                 if not acked:
                     shot(page, "calibration_prompt")
                 ack.click()
@@ -63,6 +66,7 @@ def test_engineer_calibrates_r1_acknowledging_every_prompt_then_measures(station
     else:
         pytest.fail(f"calibration not finished; acked {acked}")
     status = stack.wait_state("idle", TIMEOUT_S)
+    sub.undeclare()
     assert "nothing stored" not in status["reason"], status
     assert status["calibrations"]["r1"] is not None, status
     # the sim operator runs with --no-ack: the calibration completed on the page's clicks alone
@@ -74,6 +78,11 @@ def test_engineer_calibrates_r1_acknowledging_every_prompt_then_measures(station
     )
     assert acked, "no prompt expected an acknowledgement"
     assert acked == sorted(set(acked))
+    # every prompt (acknowledged or answered by the arm) names a picture this HMI ships
+    published = {p["seq"]: p["picture"] for p in prompts if p["run_id"] == run_id}
+    assert shown == {seq: published[seq] for seq in acked}, shown
+    missing = {p["picture"] for p in prompts if not (PICTURES / f"{p['picture']}.svg").is_file()}
+    assert not missing, missing
     print(f"calibration {run_id}: {len(acked)} prompts acknowledged by clicking")
 
     # a refused engineer command, shown as the daemon words it

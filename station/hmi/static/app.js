@@ -72,6 +72,7 @@ function on(id, fn) {
 }
 
 function bindCommands() {
+  $("prompt-picture").addEventListener("error", pictureMissing);
   on("btn-measure", () => {
     const body = $("body-id").value.trim();
     send("measure", body ? { body_id: body } : {});
@@ -142,6 +143,29 @@ function actionText(a) {
   return [what, ...args].join(" ");
 }
 
+// The open prompt's drawing (/static/pictures/<picture>.svg), shown large in the centre column.
+function renderPicture(p) {
+  const img = $("prompt-picture");
+  $("picture-panel").hidden = !(p && p.picture);
+  if (!p || !p.picture) return;
+  const src = `/static/pictures/${encodeURIComponent(p.picture)}.svg`;
+  $("picture-title").textContent = `${p.step} · #${p.seq}`;
+  if (img.getAttribute("src") !== src) {
+    img.hidden = false;
+    $("picture-missing").hidden = true;
+    img.alt = `picture ${p.picture}`;
+    img.dataset.picture = p.picture;
+    img.setAttribute("src", src);
+  }
+}
+
+function pictureMissing() {
+  const img = $("prompt-picture");
+  img.hidden = true;
+  $("picture-missing").hidden = false;
+  $("picture-missing").textContent = `no picture "${img.dataset.picture}" in this HMI`;
+}
+
 function renderPrompt() {
   const p = picture.prompt;
   $("prompt").hidden = !p;
@@ -163,6 +187,7 @@ function renderPrompt() {
       ? "acknowledged"
       : "the instrument answers this step (no acknowledgement)";
   }
+  renderPicture(p);
   const ul = $("cal-events");
   ul.replaceChildren(
     ...picture.calibration_events.slice(-6).map((e) => {
