@@ -31,6 +31,7 @@ from station.features import load_features
 
 HERE = Path(__file__).resolve().parent
 OUT = HERE / "static" / "pictures"
+ROOT_CONFIG = HERE.parents[1] / "config" / "station.toml"  # the repository's cell
 W, H, SPLIT = 520, 300, 320  # px: the drawing, and where the artefact panel starts
 HOT, INK, FAINT = "#e8710a", "#333333", "#b0b6bf"
 KEY_OWNERS = ("sensor", "target", "rod")
@@ -274,6 +275,34 @@ def _bench(what: str, cell: Cell) -> str:
     return "".join(out)
 
 
+def _post() -> str:
+    """A fixture post with its tracker nest and the SMR seated in it."""
+    x, y = SPLIT + (W - SPLIT) / 2, H - 60
+    out = [_el("rect", x=x - 40, y=y, width=80, height=10, fill=FAINT)]
+    out.append(_el("rect", x=x - 8, y=y - 120, width=16, height=120, fill=INK))
+    out.append(_el("polygon", points=f"{x - 18},{y - 120} {x + 18},{y - 120} {x},{y - 138}",
+                   fill=FAINT))  # fmt: skip
+    out.append(_el("circle", cx=x, cy=y - 140, r=14, fill=HOT))
+    out.append(_el("text", "SMR", x=x + 20, y=y - 150, fill=HOT, font_size=11))
+    out.append(_el("text", "nest on the fixture post", x=x, y=y + 28, fill=INK, font_size=11,
+                   text_anchor="middle"))  # fmt: skip
+    return "".join(out)
+
+
+def _arm() -> str:
+    """The portable measuring arm with its probe."""
+    x, y = SPLIT + 60, H - 60
+    out = [_el("rect", x=x - 25, y=y, width=50, height=12, fill=INK)]
+    out.append(_el("polyline", points=f"{x},{y} {x + 30},{y - 110} {x + 120},{y - 70}",
+                   fill="none", stroke=HOT, stroke_width=8, stroke_linejoin="round"))  # fmt: skip
+    out.append(_el("circle", cx=x + 30, cy=y - 110, r=7, fill=INK))
+    out.append(_el("line", x1=x + 120, y1=y - 70, x2=x + 128, y2=y - 45, stroke=INK,
+                   stroke_width=3))  # fmt: skip
+    out.append(_el("circle", cx=x + 129, cy=y - 42, r=4, fill=INK))
+    out.append(_el("text", "measuring arm", x=x - 25, y=y + 30, fill=INK, font_size=11))
+    return "".join(out)
+
+
 def _caption(text: str) -> str:
     return _el("text", text, x=10, y=22, fill=INK, font_size=15, font_weight="bold")
 
@@ -288,6 +317,7 @@ def draw(action: dict[str, Any], cell: Cell) -> str:
         if kind == "fiducial":
             fiducial = int(arg)
             caption = f"SMR into fixture fiducial nest F{fiducial + 1}"
+            panel = _post()
         elif kind == "target_nest":
             caption = f"SMR into target nest N{int(arg) + 1}"
             panel = _target(cell, int(arg), None, True)
@@ -311,7 +341,7 @@ def draw(action: dict[str, Any], cell: Cell) -> str:
             caption = f"probe the SMR in target nest N{int(args[0]) + 1}"
             panel = _target(cell, int(args[0]), None, True)
     elif do == "move_arm":
-        caption, extra = f"measuring arm to the site of {robot}", "arm"
+        caption, extra, panel = f"measuring arm to the site of {robot}", "arm", _arm()
     elif do == "sensor_to_bench":
         caption, extra, panel = f"sensor of {robot} onto the bench", "bench", _bench("sensor", cell)
     elif do == "target_to_bench":
@@ -343,7 +373,7 @@ def drawings(cell: Cell) -> dict[str, str]:
 
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--config", type=Path, default=Path("config/station.toml"))
+    parser.add_argument("--config", type=Path, default=ROOT_CONFIG)
     parser.add_argument("--out", type=Path, default=OUT)
     args = parser.parse_args(argv)
     pictures = drawings(load_cell(args.config))

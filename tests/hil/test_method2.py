@@ -54,6 +54,7 @@ from station.config.calibration_postures import (
     load_calibration_postures,
 )
 from station.geometry import invert, pose_difference, transform_points
+from station.hmi.pictures import OUT as PICTURES
 from station.kinematics import fk_batch
 from tests.hil.conftest import CONFIG, WORLD
 
@@ -131,6 +132,7 @@ async def _accuracy(sim_station):
         w = rec2["workload"]
         assert w["tracker"] == 6 + 20  # fiducials + two sweeps of 10
         assert w["images"] >= 1
+        assert all((PICTURES / f"{p.picture}.svg").is_file() for p in operator.prompts)
 
         operator = SimOperator(cell)
         ins = station.instruments()  # fresh workload counts, as the daemon has per calibration
@@ -150,6 +152,7 @@ async def _accuracy(sim_station):
         assert max(err2c) < 0.2, err2c
         assert rec2c["workload"]["arm_points"] == 0  # 2c needs no arm
         assert not any(p.action["do"] == "probe" for p in operator.prompts)
+        assert all((PICTURES / f"{p.picture}.svg").is_file() for p in operator.prompts)
 
 
 def test_a_sweep_where_another_joint_moves_ends_the_procedure(sim_station):
