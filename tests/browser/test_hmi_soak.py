@@ -13,10 +13,15 @@ import pytest
 
 from tests.browser.conftest import TIMEOUT_S, check_latency_goal, login, state_delays_ms
 
-pytestmark = [pytest.mark.browser, pytest.mark.slow]
 BODIES = int(os.environ.get("HMI_SOAK_BODIES", "40"))
 TIME_SCALE = float(os.environ.get("HMI_SOAK_TIME_SCALE", "0.005"))
 EVERY = int(os.environ.get("HMI_SOAK_EVERY", "100"))
+# pytest-timeout's 300 s default does not fit a long soak: 2 s per body on top of the start
+pytestmark = [
+    pytest.mark.browser,
+    pytest.mark.slow,
+    pytest.mark.timeout(TIMEOUT_S * 3 + 2 * BODIES * TIMEOUT_S / 120),
+]
 WARMUP = 5
 HEAP_GROWTH_MAX = 2 * 1024 * 1024  # bytes, after garbage collection
 
