@@ -1,16 +1,18 @@
 """Network camera backend: captures over TCP with the documented frame protocol.
 
 This is what the daemon runs against the simulated camera (and any camera server speaking the
-protocol of docs/protocols.md). A reader task reads every response in full and hands it to the
-request with the same request_id, so a response that arrives after its request timed out is
-dropped as stale and never read as the answer to the next capture.
+protocol of docs/protocols.md). Every response is read in full and handed to the request with the
+same request_id, so a response that arrives after its request timed out is dropped as stale and
+never read as the answer to the next capture. The socket is read straight into each response's
+own buffer (`asyncio.BufferedProtocol`): an image is received without the copies, the buffer
+growth and the pause/resume rounds of a stream reader, and becomes the frame's array as it is.
 """
 
 from __future__ import annotations
 
 import asyncio
-import contextlib
 import time
+from collections.abc import Callable, Generator
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -40,7 +42,54 @@ class NetworkCameraConfig:
             raise ValueError(f"exposure_us: expected 1..2^32-1 or None, got {self.exposure_us!r}")
 
 
-Response = tuple[proto.ResponseHeader, bytes]
+Response = tuple[proto.ResponseHeader, bytearray]
+Parser = Generator[int, bytearray, None]
+"""Yields how many bytes it needs next and is sent a buffer of exactly that many; returns when
+the stream cannot be framed any further."""
+
+
+class _ResponseReader(asyncio.BufferedProtocol):
+    """Receives the stream into buffers of the sizes `parser` asks for, one after the other,
+    and sends each full one to it; `on_lost(reason)` when the connection ends (not after
+    `close()`)."""
+
+    def __init__(self, parser: Parser, on_lost: Callable[[str], None]) -> None:
+        self._parser = parser
+        self._on_lost = on_lost
+        self.transport: asyncio.Transport | None = None
+        self.closing = False
+        self._next(next(parser))
+
+    def _next(self, n: int) -> None:
+        self._buffer = bytearray(n)
+        self._view = memoryview(self._buffer)
+        self._filled = 0
+
+    def connection_made(self, transport: asyncio.BaseTransport) -> None:
+        self.transport = transport  # type: ignore[assignment]  # a TCP connection's
+
+    def get_buffer(self, sizehint: int) -> memoryview:
+        return self._view[self._filled :]
+
+    def buffer_updated(self, nbytes: int) -> None:
+        self._filled += nbytes
+        while self._filled == len(self._buffer):
+            try:
+                n = self._parser.send(self._buffer)
+            except StopIteration:  # out of sync: the parser reported it
+                self.close()
+                return
+            self._next(n)
+
+    def close(self) -> None:
+        self.closing = True
+        if self.transport is not None:
+            self.transport.close()
+
+    def connection_lost(self, exc: Exception | None) -> None:
+        if not self.closing:
+            self.closing = True
+            self._on_lost(f"read: {exc!r}" if exc else "read: connection closed by the camera")
 
 
 class NetworkCamera(DeviceDriver):
@@ -49,33 +98,26 @@ class NetworkCamera(DeviceDriver):
     def __init__(self, config: NetworkCameraConfig) -> None:
         super().__init__(config.name, config.link)
         self.config = config
-        self._reader: asyncio.StreamReader | None = None
-        self._writer: asyncio.StreamWriter | None = None
-        self._read_task: asyncio.Task[None] | None = None
+        self._protocol: _ResponseReader | None = None
         self._pending: dict[int, asyncio.Future[Response]] = {}
         self._request_id = 0
         self._last_sequence: int | None = None
         self._lock = asyncio.Lock()
 
     async def _open(self) -> None:
-        self._reader, self._writer = await asyncio.open_connection(
-            self.config.host, self.config.port
-        )
         self._last_sequence = None
-        self._read_task = asyncio.get_running_loop().create_task(self._read_loop(self._reader))
+        loop = asyncio.get_running_loop()
+        _, self._protocol = await loop.create_connection(
+            lambda: _ResponseReader(self._responses(), self._link_lost),
+            self.config.host,
+            self.config.port,
+        )
 
     async def _close(self) -> None:
-        task, self._read_task = self._read_task, None
-        writer, self._writer = self._writer, None
+        protocol, self._protocol = self._protocol, None
         self._fail_pending("closed")
-        if task is not None and task is not asyncio.current_task():
-            task.cancel()
-            with contextlib.suppress(asyncio.CancelledError):
-                await task
-        if writer is not None:
-            writer.close()
-            with contextlib.suppress(OSError):
-                await writer.wait_closed()
+        if protocol is not None:
+            protocol.close()
 
     def _on_lost(self, reason: str) -> None:
         self._fail_pending(f"link lost: {reason}")
@@ -85,36 +127,35 @@ class NetworkCamera(DeviceDriver):
             if not future.done():
                 future.set_exception(Disconnected(self.name, reason))
 
-    async def _read_loop(self, reader: asyncio.StreamReader) -> None:
-        try:
-            while True:
-                raw = await reader.readexactly(proto.RESPONSE.size)
+    def _responses(self) -> Parser:
+        """Frames the response stream (see `Parser`); a header that cannot be framed drops
+        the link, since the stream cannot be re-framed."""
+        while True:
+            raw = yield proto.RESPONSE.size
+            try:
+                header = proto.decode_response_header(raw)
+            except ValueError as exc:
+                self._health.error("framing_errors", f"response header: {exc}")
+                self._link_lost(f"out of sync: {exc}")
+                return
+            if header.payload_len > self.config.max_payload_bytes:
+                self._health.error("framing_errors", f"payload_len {header.payload_len}")
+                self._link_lost(f"payload_len {header.payload_len} over the limit")
+                return
+            if header.version == proto.VERSION_LIGHTS:
+                tail = yield proto.RESPONSE_V2_TAIL.size
                 try:
-                    header = proto.decode_response_header(raw)
+                    header = proto.decode_response_tail(header, tail)
                 except ValueError as exc:
-                    self._health.error("framing_errors", f"response header: {exc}")
-                    self._link_lost(f"out of sync: {exc}")  # the stream cannot be re-framed
+                    self._health.error("framing_errors", f"response tail: {exc}")
+                    self._link_lost(f"out of sync: {exc}")
                     return
-                if header.payload_len > self.config.max_payload_bytes:
-                    self._health.error("framing_errors", f"payload_len {header.payload_len}")
-                    self._link_lost(f"payload_len {header.payload_len} over the limit")
-                    return
-                if header.version == proto.VERSION_LIGHTS:
-                    tail = await reader.readexactly(proto.RESPONSE_V2_TAIL.size)
-                    try:
-                        header = proto.decode_response_tail(header, tail)
-                    except ValueError as exc:
-                        self._health.error("framing_errors", f"response tail: {exc}")
-                        self._link_lost(f"out of sync: {exc}")
-                        return
-                payload = await reader.readexactly(header.payload_len)
-                future = self._pending.get(header.request_id)
-                if future is None or future.done():
-                    self._health.error("stale_data", f"response to no request {header.request_id}")
-                    continue
-                future.set_result((header, payload))
-        except (asyncio.IncompleteReadError, ConnectionError, OSError) as exc:
-            self._link_lost(f"read: {exc!r}")
+            payload = yield header.payload_len
+            future = self._pending.get(header.request_id)
+            if future is None or future.done():
+                self._health.error("stale_data", f"response to no request {header.request_id}")
+                continue
+            future.set_result((header, payload))
 
     async def capture(
         self,
@@ -137,8 +178,8 @@ class NetworkCamera(DeviceDriver):
             )
 
     async def _capture_once(self, exposure_us: int, lights: int | None) -> Frame:
-        writer = self._writer
-        if writer is None:
+        protocol = self._protocol
+        if protocol is None or protocol.transport is None or protocol.closing:
             raise Disconnected(self.name, "capture: not connected")
         self._request_id = self._request_id % 0xFFFFFFFF + 1
         request_id = self._request_id
@@ -146,8 +187,8 @@ class NetworkCamera(DeviceDriver):
         self._pending[request_id] = future
         try:
             try:
-                writer.write(proto.encode_request(request_id, exposure_us, lights=lights))
-                await writer.drain()
+                request = proto.encode_request(request_id, exposure_us, lights=lights)
+                protocol.transport.write(request)
             except (ConnectionError, OSError) as exc:
                 raise Disconnected(self.name, f"write: {exc!r}") from exc
             header, payload = await future
@@ -158,7 +199,7 @@ class NetworkCamera(DeviceDriver):
         return self._frame(header, payload, lights)
 
     def _frame(
-        self, header: proto.ResponseHeader, payload: bytes, lights: int | None = None
+        self, header: proto.ResponseHeader, payload: bytearray, lights: int | None = None
     ) -> Frame:
         if header.status != proto.Status.OK:
             try:
@@ -179,9 +220,10 @@ class NetworkCamera(DeviceDriver):
         if last is not None and header.sequence <= last:
             raise StaleData(self.name, f"frame sequence {header.sequence} not after {last}")
         self._last_sequence = header.sequence
+        # the payload buffer is the frame's own (writable, nobody else holds it): no copy
         image = np.frombuffer(payload, dtype=np.uint8).reshape(header.height, header.width)
         return Frame(
-            image=image.copy(),
+            image=image,
             timestamp_s=time.time(),
             exposure_us=float(header.exposure_us),
             sequence=header.sequence,
