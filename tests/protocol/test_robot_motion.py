@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import dataclasses
 import time
 from collections.abc import AsyncIterator
 
@@ -216,5 +217,36 @@ def test_frozen_controller_heartbeat_is_stale_data(run, cell):
             await asyncio.sleep(0.05)
             await motion.read_status()
             assert motion.health().stale_data >= 1
+
+    run(scenario())
+
+
+def test_a_repeated_move_reads_less_status_and_a_faster_one_is_still_seen(run, cell):
+    async def scenario():
+        # moves of some 0.6 s: a poll every 20 ms the first time (the heartbeat's status reads,
+        # every 0.2 s, are counted too)
+        async with cell(robot_kw={"time_scale": 0.4}) as (robot, motion, _events):
+            reads = []
+            read_status = motion.read_status
+
+            async def counted():
+                reads.append(time.monotonic())
+                return await read_status()
+
+            motion.read_status = counted
+            await motion.move_to(1, timeout_s=5.0)
+            per_move = []
+            for posture in (7, 1, 7, 1):
+                n = len(reads)
+                await motion.move_to(posture, timeout_s=5.0)
+                per_move.append(len(reads) - n)
+            # 7 and 1 the first time from 1 and 7: every period; then from the last duration
+            assert min(per_move[:2]) >= 15, per_move
+            assert 2 * max(per_move[2:]) <= min(per_move[:2]), per_move
+            # the same move made twice as fast: seen in position all the same, once late
+            robot.logic.config = dataclasses.replace(robot.logic.config, time_scale=0.2)
+            status = await motion.move_to(7, timeout_s=5.0)
+            assert status.current_posture == 7
+            assert motion.health().timeouts == 0
 
     run(scenario())
