@@ -88,6 +88,7 @@ class ModbusRobotMotion(ModbusTcpDevice):
         check_u16(posture, "posture")
         if posture == 0:
             raise ValueError("posture: 0 is 'none'; taught postures are 1..65535")
+        self._at = 0  # where it stands is known again once move_to sees it arrive
         return await self._command(posture, RobotCommand.START)
 
     async def reset_alarm(self) -> RobotStatus:
@@ -100,7 +101,6 @@ class ModbusRobotMotion(ModbusTcpDevice):
     async def move_to(self, posture: int, timeout_s: float) -> RobotStatus:
         t0 = time.monotonic()
         key = (self._at, posture)
-        self._at = 0  # unknown until it arrives
         ack = await self.start_move(posture)
         last = self._durations.get(key)
         first_s = self.config.poll_period_s
