@@ -4,7 +4,9 @@
 valid across restarts), the sensor cameras on loopback TCP, one socketcand server for the robots'
 CAN buses, a Modbus TCP server per robot controller and one for the line PLC. `endpoints()` is
 what the daemon's sim config reads. `act(action)` carries out an operator prompt's action in the
-world (the sim operator). Everything is seeded by the world file.
+world (the sim operator). `zone_watch` counts the times two neighbouring robots were in one of
+their shared zones at once (sim_devices/zone_watch.py, zones of motion.toml beside the world
+file). Everything is seeded by the world file.
 """
 
 from __future__ import annotations
@@ -12,6 +14,7 @@ from __future__ import annotations
 import asyncio
 import logging
 import socket
+import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -24,6 +27,7 @@ from sim_devices.sim_plc import BodyEvent, SimLinePlc, SimPlcConfig
 from sim_devices.sim_robot import MotionEvent, SimRobotConfig, SimRobotController, socketcand_sink
 from sim_devices.socketcand_server import SocketcandServer
 from sim_devices.world import BeamBlocked, World
+from sim_devices.zone_watch import ZoneWatch, load_zones
 from station.config import ConfigError, read_toml
 
 log = logging.getLogger(__name__)
@@ -137,6 +141,10 @@ class SimCell:
         self.plc_watchdog_s = plc_watchdog_s
         self.bodies = bodies if bodies is not None else [vin(i) for i in range(1, 4)]
         self.programs = load_programs(self.world_file.parent / "programs.toml")
+        # the cell's own check of the zones between neighbours (motion.toml beside the world)
+        motion_file = self.world_file.parent / "motion.toml"
+        zones = load_zones(motion_file) if motion_file.exists() else []
+        self.zone_watch = ZoneWatch(zones, self.world.flange_points_w_mm)
         self.tracker: sim_tracker.SimTracker | None = None
         self.arm: sim_arm.SimArm | None = None
         self.cameras: dict[str, SimCamera] = {}
@@ -190,6 +198,7 @@ class SimCell:
             )
             await controller.start()
             self.robots[name] = controller
+            self.zone_watch.stands(name, np.asarray(q0), time.monotonic())
             w.robot_at(name, np.radians(q0))
             sensor = w.robot(name).sensor
             await asyncio.to_thread(camera_render.prepare, sensor)
@@ -223,6 +232,11 @@ class SimCell:
             await port.stop()
 
     def _on_motion(self, name: str, event: MotionEvent) -> None:
+        if event.kind == "start":
+            m = self.robots[name].logic
+            self.zone_watch.moved(name, m.q_from_deg, m.q_to_deg, m.t_start, m.t_move_end)
+        elif event.kind == "stopped":
+            self.zone_watch.stands(name, np.degrees(event.q_rad), event.t_mono_s)
         if event.kind in ("arrived", "stopped"):
             self.world.robot_at(name, event.q_rad)
 

@@ -138,6 +138,23 @@ class TruthRobot:
             out.append(out[-1] @ Rz @ Mt)
         return np.stack(out)
 
+    def flange_points_w_mm(self, q_rad: np.ndarray, delta_t_c: float = 0.0) -> np.ndarray:
+        """Flange origins in W (N, 3) at N link-angle vectors (N, n), as `frames` puts them
+        (rigid links, all N at once): where a robot is along a path, within a tenth of a mm."""
+        q = np.atleast_2d(np.asarray(q_rad, float))
+        theta = q + self.nominal.theta_offset_rad + self.zero_offsets_rad
+        grow = 1.0 + self.expansion_per_c * delta_t_c
+        H = np.broadcast_to(self.H_w_b, (len(q), 4, 4)).copy()
+        c, s = np.cos(theta), np.sin(theta)
+        for i, M in enumerate(self.link_constants):
+            Rz = np.zeros((len(q), 4, 4))
+            Rz[:, 0, 0], Rz[:, 0, 1], Rz[:, 1, 0], Rz[:, 1, 1] = c[:, i], -s[:, i], s[:, i], c[:, i]
+            Rz[:, 2, 2] = Rz[:, 3, 3] = 1.0
+            Mt = M.copy()
+            Mt[:3, 3] *= grow
+            H = H @ Rz @ Mt
+        return H[:, :3, 3]
+
     def transmission_error_rad(self, q_rad: np.ndarray) -> np.ndarray:
         """TE_i(q_i): link angle minus what the motor-side encoder implies (rad)."""
         q = np.asarray(q_rad, float)

@@ -241,6 +241,15 @@ class World:
         r = self.robot(name)
         return r.truth.H_w_f(r.q_link_rad, r.approach, self._arm_delta_c())
 
+    def flange_points_w_mm(self, name: str, q_ctrl_deg: np.ndarray) -> np.ndarray:
+        """True flange points in W (N, 3; mm) of robot `name` at N controller joint vectors
+        (N, 6; deg), rigid links at the arm's temperature now: where it is along a move (the
+        zone watch; the arm's bending and backlash, below a mm, left out)."""
+        r = self.robot(name)
+        q_ctrl = np.radians(np.atleast_2d(np.asarray(q_ctrl_deg, float)))
+        q = r.truth.nominal.joints_from_controller(q_ctrl)
+        return r.truth.flange_points_w_mm(q, self._arm_delta_c())
+
     def H_w_k(self, name: str) -> np.ndarray:
         """True pose in W of what is mounted on the rod's key (the rod key frame + mount error)."""
         r = self.robot(name)
