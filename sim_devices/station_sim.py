@@ -8,7 +8,10 @@ acknowledges with the `ack` command (with `--no-ack` it acts but leaves the ackn
 a person at the HMI, as the browser tests do). Fault injection: the queryable
 `sim/<id>/control` takes `{"device": "tracker", "fault": "beam_broken", "on": true}` (devices:
 tracker, arm, camera.<robot>, robot.<robot>, plc; faults as the sim devices name them, see
-docs/protocols.md). Stops cleanly on SIGINT/SIGTERM.
+docs/protocols.md). The queryable `sim/<id>/zones` answers the cell's own zone check
+(sim_devices/zone_watch.py): `{"violations": N, "stays": M, "log": [{"zone", "robots", "t"}]}`,
+N the times two robots were in one shared zone at once, M the stays of a robot in a zone so far.
+Stops cleanly on SIGINT/SIGTERM.
 """
 
 from __future__ import annotations
@@ -19,6 +22,7 @@ import json
 import logging
 import signal
 import sys
+import time
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -241,6 +245,20 @@ async def run(args: argparse.Namespace) -> int:
         query.reply(str(query.key_expr), json.dumps(reply))
 
     control = session.declare_queryable(f"sim/{station.station.id}/control", on_control)
+
+    def zones_now() -> dict[str, Any]:
+        watch = cell.zone_watch
+        watch.check(time.monotonic())
+        return {"violations": watch.violations, "stays": watch.stays, "log": watch.log}
+
+    def on_zones(query: zenoh.Query) -> None:
+        async def read() -> dict[str, Any]:
+            return zones_now()  # on the loop: the watch is the loop's
+
+        reply = asyncio.run_coroutine_threadsafe(read(), loop).result(timeout=10.0)
+        query.reply(str(query.key_expr), json.dumps(reply))
+
+    zones = session.declare_queryable(f"sim/{station.station.id}/zones", on_zones)
     log.info("serving: %s", json.dumps(cell.endpoints()))
     stop = asyncio.Event()
     for sig in (signal.SIGTERM, signal.SIGINT):
@@ -248,6 +266,7 @@ async def run(args: argparse.Namespace) -> int:
     await stop.wait()
     log.info("stopping (sim operator handled %d prompts)", operator.handled)
     control.undeclare()
+    zones.undeclare()
     operator.close()
     session.close()
     await cell.stop()
