@@ -44,6 +44,9 @@ Keys:
   loop_latency_idle_median_ms, loop_latency_cycle_median_ms / _p95_ms: inside stationd, from
   the Zenoh callback of a command answered on the loop to its handler starting there (the
   daemon's STATIOND_LOOP_LATENCY_LOG, station/api/server.py), the same `cmd/ack` queries;
+- sim_zone_violations: the times two neighbouring robots were in one shared zone at once during
+  the run, by the simulator's own check (`sim/<id>/zones`, sim_devices/zone_watch.py), beside
+  sim_zone_stays (the robots' stays in zones it saw); the bench fails when it is not 0;
 - rss_mb: stationd's resident memory after the cycles (VmRSS; its vision worker processes'
   together in rss_vision_workers_mb); rss_anon_mb: the part of it that is the process's own
   (RssAnon: heap, stacks), without the file-backed pages of the shared libraries it maps
@@ -265,9 +268,18 @@ def busy_figures(stack: Stack, bodies: int, figures: dict[str, float]) -> None:
     figures["result_publish_latency_ms"] = float(
         np.median([1e3 * (t - parse_utc(r["finished"])) for t, r in received])
     )
+    figures |= sim_zones(stack)
     figures["rss_mb"] = rss_mb(stack.procs["stationd"].pid)
     figures["rss_anon_mb"] = rss_mb(stack.procs["stationd"].pid, "RssAnon")
     figures["rss_vision_workers_mb"] = sum(rss_mb(c) for c in children(pid))
+
+
+def sim_zones(stack: Stack) -> dict[str, float]:
+    """The simulator's own count of two robots in one zone at once (see the docstring)."""
+    key = f"sim/{stack.keys.station_id}/zones"
+    (reply,) = stack.session.get(key, timeout=15.0)
+    zones = json.loads(reply.ok.payload.to_string())
+    return {"sim_zone_violations": zones["violations"], "sim_zone_stays": zones["stays"]}
 
 
 def gil_figures(threads: int, images: int, repeats: int = 3) -> dict[str, float]:
@@ -443,6 +455,8 @@ def main() -> None:
     finally:
         stack.stop()
     report("bench_daemon (router, station-sim, stationd as processes)", figures, args.json)
+    if figures.get("sim_zone_violations"):
+        raise SystemExit(f"the sim saw {figures['sim_zone_violations']} zone violations")
 
 
 if __name__ == "__main__":
