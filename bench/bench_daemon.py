@@ -31,6 +31,13 @@ Keys:
   threads, both sized to the cores: four robots' images (--pool-images each) measured in
   parallel, vision_<kind>_pool_wall_per_image_ms and _cpu_per_image_ms (CPU of the bench
   process and its worker processes);
+- `--drivers` measures only what two drivers cost the daemon's process per operation, each
+  against its sim device in a process of its own (so the CPU time of this process is the
+  driver's: asyncio, pymodbus, the kernel's socket work): camera_capture_cpu_ms (a 1280x1024
+  frame by `NetworkCamera`), motion_move_cpu_ms and motion_requests_per_move (Modbus requests,
+  the heartbeat's included, per `move_to` of `ModbusRobotMotion` between two postures 90 deg
+  apart), at the sim robot's time scale 0.01 (the full bench's) and 1.0 (real speed,
+  motion_move_cpu_real_ms, motion_requests_per_move_real: --drivers-real-moves moves);
 - `--gil N` measures only vision_gil_held_fraction: the same images measured (measure_hole and
   measure_surface_point, cv2 on one thread) by one thread and then shared by N threads; from
   the wall times, the fraction f of the work that holds the GIL (t_N = t_1 (f + (1 - f)/N),
@@ -282,6 +289,101 @@ def sim_zones(stack: Stack) -> dict[str, float]:
     return {"sim_zone_violations": zones["violations"], "sim_zone_stays": zones["stays"]}
 
 
+CAMERA_SERVER = """
+import asyncio, numpy as np
+from sim_devices.sim_camera import SimCamera, SimCameraConfig
+image = (np.arange(1280 * 1024) % 251).astype(np.uint8).reshape(1024, 1280)
+async def main():
+    cam = SimCamera(lambda exposure_us: image, SimCameraConfig(render_in_thread=False))
+    await cam.start()
+    print(cam.port, flush=True)
+    await asyncio.Event().wait()
+asyncio.run(main())
+"""
+ROBOT_SERVER = """
+import asyncio, sys
+from sim_devices.sim_robot import SimRobotConfig, SimRobotController
+postures = {1: [0.0] * 6, 2: [90.0, 0.0, 0.0, 0.0, 0.0, 0.0]}
+async def main():
+    robot = SimRobotController(SimRobotConfig(postures, time_scale=float(sys.argv[1])))
+    await robot.start()
+    print(robot.modbus_port, flush=True)
+    await asyncio.Event().wait()
+asyncio.run(main())
+"""
+
+
+@contextlib.contextmanager
+def served(code: str, *args: str):
+    """A sim device in a process of its own; yields the TCP port it prints."""
+    proc = subprocess.Popen([sys.executable, "-c", code, *args], stdout=subprocess.PIPE, text=True)
+    try:
+        yield int(proc.stdout.readline())
+    finally:
+        proc.kill()
+        proc.wait(10)
+
+
+async def camera_cpu_ms(captures: int) -> float:
+    """This process's CPU per capture of a 1280x1024 frame (ms)."""
+    from drivers.camera.network_camera import NetworkCamera, NetworkCameraConfig
+
+    with served(CAMERA_SERVER) as port:
+        camera = NetworkCamera(NetworkCameraConfig("127.0.0.1", port))
+        await camera.connect()
+        for _ in range(5):
+            await camera.capture(10.0)
+        c0 = time.process_time()
+        for _ in range(captures):
+            frame = await camera.capture(10.0)
+        cpu = time.process_time() - c0
+        assert frame.image.shape == (1024, 1280)
+        await camera.close()
+    return 1e3 * cpu / captures
+
+
+async def motion_cpu(moves: int, time_scale: float) -> tuple[float, float]:
+    """(this process's CPU per move_to in ms, Modbus requests per move) between two postures
+    90 deg apart, the sim robot at `time_scale`."""
+    from drivers.modbus_tcp import ModbusTcpConfig
+    from drivers.robot_motion.client import ModbusRobotMotion, RobotMotionConfig
+
+    with served(ROBOT_SERVER, str(time_scale)) as port:
+        motion = ModbusRobotMotion(RobotMotionConfig(ModbusTcpConfig(port=port)))
+        requests = [0]
+        request = motion._request
+
+        async def counted(what, op):
+            requests[0] += 1
+            return await request(what, op)
+
+        motion._request = counted  # every request the driver makes, the heartbeat's included
+        await motion.connect()
+        for k in range(4):  # both moves made once: their durations known
+            await motion.move_to(1 + k % 2, 60.0)
+        requests[0], c0 = 0, time.process_time()
+        for k in range(moves):
+            await motion.move_to(1 + k % 2, 60.0)
+        cpu = time.process_time() - c0
+        await motion.close()
+    return 1e3 * cpu / moves, requests[0] / moves
+
+
+def driver_figures(captures: int, moves: int, real_moves: int) -> dict[str, float]:
+    """See `--drivers` in the module docstring."""
+    import asyncio
+
+    out = {"camera_capture_cpu_ms": asyncio.run(camera_cpu_ms(captures))}
+    out["motion_move_cpu_ms"], out["motion_requests_per_move"] = asyncio.run(
+        motion_cpu(moves, 0.01)
+    )
+    out["motion_move_cpu_real_ms"], out["motion_requests_per_move_real"] = asyncio.run(
+        motion_cpu(real_moves, 1.0)
+    )
+    out["load_average_1min"] = os.getloadavg()[0]
+    return out
+
+
 def gil_figures(threads: int, images: int, repeats: int = 3) -> dict[str, float]:
     """One thread vs `threads` threads on the same vision work (see the module docstring)."""
     import cv2
@@ -421,10 +523,18 @@ def main() -> None:
     p.add_argument("--gil", type=int, metavar="N", help="only the vision threads test, N threads")
     p.add_argument("--gil-images", type=int, default=16)
     p.add_argument("--pool", action="store_true", help="only the vision pool test")
+    p.add_argument("--drivers", action="store_true", help="only the camera and motion drivers")
+    p.add_argument("--drivers-captures", type=int, default=100)
+    p.add_argument("--drivers-moves", type=int, default=60)
+    p.add_argument("--drivers-real-moves", type=int, default=6)
     p.add_argument("--pool-images", type=int, default=8, help="images per robot")
     args = p.parse_args()
     if args.pool:
         report("vision pool: processes vs threads", pool_figures(args.pool_images), args.json)
+        return
+    if args.drivers:
+        figures = driver_figures(args.drivers_captures, args.drivers_moves, args.drivers_real_moves)
+        report("drivers: CPU per operation against sim devices", figures, args.json)
         return
     if args.gil:
         report("vision: one thread vs N", gil_figures(args.gil, args.gil_images), args.json)
