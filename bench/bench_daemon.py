@@ -58,7 +58,9 @@ Keys:
   together in rss_vision_workers_mb); rss_anon_mb: the part of it that is the process's own
   (RssAnon: heap, stacks), without the file-backed pages of the shared libraries it maps
   (numpy, OpenCV, Pinocchio, zenoh), which are shared with other processes and vary by some
-  20 MB with what the page cache holds.
+  20 MB with what the page cache holds; rss_growth_mb_per_body: the slope of a straight line
+  through stationd's VmRSS after each body but the first (with --bodies 3 or more), what 100
+  cycles would add at that rate.
 """
 
 from __future__ import annotations
@@ -217,7 +219,7 @@ def busy_figures(stack: Stack, bodies: int, figures: dict[str, float]) -> None:
             received.append((time.time(), json.loads(sample.payload.to_string())))
 
     sub = stack.session.declare_subscriber(stack.keys.results("**"), on_result)
-    per_posture, cycle_share, cpu_share = [], [], []
+    per_posture, cycle_share, cpu_share, rss_after = [], [], [], []
     pid = stack.procs["stationd"].pid
     idle_fraction = figures["idle_cpu_cores"]  # CAN streams, heartbeats, polling
     roundtrips_ms(stack.session, stack.keys.command("ack"), 10)  # warm-up
@@ -263,6 +265,7 @@ def busy_figures(stack: Stack, bodies: int, figures: dict[str, float]) -> None:
         cycle_share.append(1e3 * (cycle_s - busy_s) / len(slowest))
         cpu_share.append(1e3 * (tree_cpu_s(pid) - cpu0 - idle_fraction * wall) / len(timed))
         figures.setdefault("cycle_wall_s_first_body", wall)
+        rss_after.append(rss_mb(pid))
     sub.undeclare()
     figures["overhead_per_posture_median_ms"] = float(np.median(per_posture))
     figures["overhead_cycle_per_posture_ms"] = float(np.median(cycle_share))
@@ -275,6 +278,9 @@ def busy_figures(stack: Stack, bodies: int, figures: dict[str, float]) -> None:
     figures["result_publish_latency_ms"] = float(
         np.median([1e3 * (t - parse_utc(r["finished"])) for t, r in received])
     )
+    if len(rss_after) >= 3:
+        later = rss_after[1:]
+        figures["rss_growth_mb_per_body"] = float(np.polyfit(np.arange(len(later)), later, 1)[0])
     figures |= sim_zones(stack)
     figures["rss_mb"] = rss_mb(stack.procs["stationd"].pid)
     figures["rss_anon_mb"] = rss_mb(stack.procs["stationd"].pid, "RssAnon")
