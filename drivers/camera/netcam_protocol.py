@@ -80,7 +80,7 @@ def encode_request(
     return head + REQUEST_V2_TAIL.pack(lights, 0)
 
 
-def decode_response_header(data: bytes) -> ResponseHeader:
+def decode_response_header(data: bytes | bytearray) -> ResponseHeader:
     """Parse the 48-byte common header; ValueError names the field when it is not valid.
 
     A version 2 header is completed by `decode_response_tail` on the next 4 bytes.
@@ -106,7 +106,7 @@ def decode_response_header(data: bytes) -> ResponseHeader:
     return header
 
 
-def decode_response_tail(header: ResponseHeader, data: bytes) -> ResponseHeader:
+def decode_response_tail(header: ResponseHeader, data: bytes | bytearray) -> ResponseHeader:
     """Add the version 2 tail (lights, reserved) to a header; ValueError names the field."""
     if len(data) != RESPONSE_V2_TAIL.size:
         raise ValueError(f"tail: expected {RESPONSE_V2_TAIL.size} bytes, got {len(data)}")
@@ -118,5 +118,5 @@ def decode_response_tail(header: ResponseHeader, data: bytes) -> ResponseHeader:
     return ResponseHeader(**{**header.__dict__, "lights": lights})
 
 
-def crc_ok(header: ResponseHeader, payload: bytes) -> bool:
+def crc_ok(header: ResponseHeader, payload: bytes | bytearray) -> bool:
     return zlib.crc32(payload) == header.crc32
