@@ -126,10 +126,11 @@ RESULT_COLUMNS = (
     "schema_version, source, zenoh_key, received_at, payload"
 )
 # A batch of results is copied into a temporary table, then moved over in one statement that
-# skips the result ids already stored and returns the new ones.
+# skips the result ids already stored and returns the new ones. The staging table compresses
+# the payload as `result` does (lz4), so the move keeps the compressed value as it is.
 STAGING = (
-    "CREATE TEMP TABLE IF NOT EXISTS result_in (LIKE result INCLUDING DEFAULTS) "
-    "ON COMMIT DELETE ROWS"
+    "CREATE TEMP TABLE IF NOT EXISTS result_in "
+    "(LIKE result INCLUDING DEFAULTS INCLUDING COMPRESSION) ON COMMIT DELETE ROWS"
 )
 MOVE_RESULTS = f"""
 INSERT INTO result ({RESULT_COLUMNS}) SELECT {RESULT_COLUMNS} FROM result_in

@@ -39,8 +39,9 @@ def test_migrations_apply_once_and_refuse_a_changed_or_newer_history(dsn, tmp_pa
         conn.execute("INSERT INTO schema_migrations VALUES (99, 'future', 'y')")
     with pytest.raises(Exception, match=r"the database has migrations \[99\]"):
         migrate(db.conn)
-    (tmp_path / "0005_gap.sql").write_text("SELECT 1")
-    with pytest.raises(Exception, match=r"versions must be 1\.\.4"):
+    n = len(migrations())
+    (tmp_path / f"{n + 2:04d}_gap.sql").write_text("SELECT 1")
+    with pytest.raises(Exception, match=rf"versions must be 1\.\.{n + 1}"):
         migrations(tmp_path)
     db.close()
 
