@@ -11,6 +11,9 @@ TOPICS = ("state", "progress", "prompt")  # declared publishers
 HISTORY_KINDS = ("results", "calibration", "studies")
 HISTORY_SHAPES = {"results": "<body_id>/<result_id>", "calibration": "<robot>/<cal_id>"}
 HISTORY_SHAPES["studies"] = "<study_id>"
+# history/results selector parameters: `limit` results a reply set (1..max) and `before` a
+# result id (page back from it), e.g. station/<id>/history/results/**?limit=500;before=<id>
+HISTORY_LIMIT_DEFAULT, HISTORY_LIMIT_MAX = 100, 1000
 
 
 @dataclass(frozen=True)

@@ -30,7 +30,9 @@ from station.api.models import Command
 log = logging.getLogger(__name__)
 
 Handler = Callable[[str, Command], Awaitable[BaseModel]]
-HistoryHandler = Callable[[str], list[tuple[str, dict[str, Any]]]]
+# (rest of the key below history/<kind>/, the selector's parameters) -> (key suffix, payload);
+# a bad parameter is a ValueError, answered as an error reply
+HistoryHandler = Callable[[str, dict[str, str]], list[tuple[str, dict[str, Any]]]]
 StatusView = Callable[[], BaseModel | dict[str, Any]]  # safe to call on any thread
 JSON = zenoh.Encoding.APPLICATION_JSON
 LATENCY_LOG_ENV = "STATIOND_LOOP_LATENCY_LOG"
@@ -177,7 +179,7 @@ class StationApi:
         rest = selector[len(base) + 1 :] if selector.startswith(base + "/") else "**"
         try:
             wanted = zenoh.KeyExpr(selector)
-            rows = self.history[kind](rest)
+            rows = self.history[kind](rest, dict(query.parameters))
             replied = 0
             for key_suffix, payload in rows:
                 key = self.keys.history(kind, key_suffix)
@@ -195,5 +197,7 @@ class StationApi:
                     f"(list them with {self.keys.history(kind)})"
                 )
                 query.reply_err(dumps({"ok": False, "error": error}), encoding=JSON)
+        except ValueError as exc:
+            query.reply_err(dumps({"ok": False, "error": str(exc)}), encoding=JSON)
         except Exception:
             log.exception("history query %s failed", selector)

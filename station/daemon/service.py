@@ -51,7 +51,12 @@ from station.calibration.errors import CalibrationError
 from station.calibration.methods import method
 from station.clock import utc_now
 from station.config import ConfigError, StationConfig
-from station.daemon.history import calibration_history, results_history, studies_history
+from station.daemon.history import (
+    calibration_history,
+    page_of,
+    results_history,
+    studies_history,
+)
 from station.daemon.operator import ZenohOperator
 from station.daemon.runs import CalibrationRun, CycleRun
 from station.daemon.sequencer import Sequencer
@@ -174,9 +179,11 @@ class StationDaemon:
             loop,
             self.handle,
             {
-                "results": lambda rest: results_history(self.results, rest),
-                "calibration": lambda rest: calibration_history(self.calibrations, rest),
-                "studies": lambda rest: studies_history(self.studies, rest),
+                "results": lambda rest, params: results_history(
+                    self.results, rest, page_of(params)
+                ),
+                "calibration": lambda rest, _: calibration_history(self.calibrations, rest),
+                "studies": lambda rest, _: studies_history(self.studies, rest),
             },
             self.status_payload,
         )

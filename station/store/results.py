@@ -130,18 +130,28 @@ class ResultStore:
         ).fetchone()
         return None if row is None else StoredResult(row[0], row[1], row[2], json.loads(row[3]))
 
-    def history(self, body_id: str | None = None, limit: int = 100) -> list[StoredResult]:
-        """Newest first; only one body's results when `body_id` is given."""
-        if body_id is None:
-            rows = self._conn.execute(
-                "SELECT result_id, body_id, created_utc, payload FROM results "
-                "ORDER BY rowid DESC LIMIT ?",
-                (limit,),
-            ).fetchall()
-        else:
-            rows = self._conn.execute(
-                "SELECT result_id, body_id, created_utc, payload FROM results WHERE body_id = ? "
-                "ORDER BY rowid DESC LIMIT ?",
-                (body_id, limit),
-            ).fetchall()
+    def history(
+        self, body_id: str | None = None, limit: int = 100, before: str | None = None
+    ) -> list[StoredResult]:
+        """Newest first; only one body's results when `body_id` is given; with `before` (a
+        stored result id) only the results stored before that one, so a reader pages back
+        through the whole store. KeyError if `before` is not a stored result."""
+        where, args = [], []
+        if body_id is not None:
+            where.append("body_id = ?")
+            args.append(body_id)
+        if before is not None:
+            row = self._conn.execute(
+                "SELECT rowid FROM results WHERE result_id = ?", (before,)
+            ).fetchone()
+            if row is None:
+                raise KeyError(before)
+            where.append("rowid < ?")
+            args.append(row[0])
+        rows = self._conn.execute(
+            "SELECT result_id, body_id, created_utc, payload FROM results "
+            + (f"WHERE {' AND '.join(where)} " if where else "")
+            + "ORDER BY rowid DESC LIMIT ?",
+            (*args, limit),
+        ).fetchall()
         return [StoredResult(i, b, t, json.loads(p)) for i, b, t, p in rows]

@@ -176,7 +176,7 @@ class ScriptedStation:
         self.tasks.add(task)
         task.add_done_callback(self.tasks.discard)
 
-    def history(self, rest: str) -> list[tuple[str, dict[str, Any]]]:
+    def history(self, rest: str, _params: dict) -> list[tuple[str, dict[str, Any]]]:
         body = rest.split("/", 1)[0]
         return [
             (f"{r['body_id']}/{r['result_id']}", r)

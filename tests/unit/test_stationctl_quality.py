@@ -74,7 +74,7 @@ class ScriptedStudies:
         self.records.append(study_record(sid, command.kind, "WSM7", results, loads, 3, t, t))
         self.station.to(State.IDLE, f"study {sid} stored: largest σ")
 
-    def history(self, rest: str) -> list[tuple[str, dict]]:
+    def history(self, rest: str, _params: dict) -> list[tuple[str, dict]]:
         sid = rest.split("/", 1)[0]
         return [(r["study_id"], r) for r in self.records if sid in ("**", "*", r["study_id"])]
 
