@@ -1,7 +1,7 @@
 """Plant scale: stations on a Zenoh router mesh into PostgreSQL, measured as N grows.
 
 Run: .venv/bin/python -m bench.bench_plant [--stations 1,3,10,30] [--steady-min 1]
-     [--burst 50] [--json PATH]
+     [--burst 50] [--writers 2] [--json PATH]
 
 Per N: a plant router and N station routers (processes, config/zenoh/plant/), N stand-in
 stations in this process (station.plant.standin: realistic schema-1 results, 69 features, each
@@ -160,7 +160,9 @@ def summarise(sent: dict[str, float], arrived: dict[str, float], mode: str) -> d
     return out
 
 
-def run_n(pg: TempCluster, n: int, steady_min: int, burst: int, work: Path) -> list[dict[str, Any]]:
+def run_n(
+    pg: TempCluster, n: int, steady_min: int, burst: int, work: Path, writers: int
+) -> list[dict[str, Any]]:
     dbname = f"bench_{n}"
     with psycopg.connect(pg.dsn, autocommit=True) as conn:
         conn.execute(f"DROP DATABASE IF EXISTS {dbname}")
@@ -178,7 +180,7 @@ def run_n(pg: TempCluster, n: int, steady_min: int, burst: int, work: Path) -> l
         routers = [p.pid for name, p in mesh.procs.items() if "router" in name]
         for pipeline in ("collector", "zenoh_baseline"):
             if pipeline == "collector":
-                mesh.start_collector(dsn, "--stats-s", "3600")
+                mesh.start_collector(dsn, "--stats-s", "3600", "--writers", str(writers))
                 pid = mesh.procs["collector"].pid
                 listener = Listener(dsn)
             else:
@@ -319,6 +321,7 @@ def main() -> int:
     p.add_argument("--stations", default="1,3,10,30", help="N values, comma-separated")
     p.add_argument("--steady-min", type=int, default=1, help="steady mode duration (minutes)")
     p.add_argument("--burst", type=int, default=50, help="results per station in burst mode")
+    p.add_argument("--writers", type=int, default=2, help="the collector's --writers")
     args = p.parse_args()
     ns = [int(v) for v in args.stations.split(",")]
     pg = TempCluster()
@@ -329,7 +332,7 @@ def main() -> int:
             for n in ns:
                 work = Path(tmp) / f"n{n}"
                 work.mkdir()
-                runs += run_n(pg, n, args.steady_min, args.burst, work)
+                runs += run_n(pg, n, args.steady_min, args.burst, work, args.writers)
     finally:
         pg.stop()
     print_table(runs)
@@ -340,6 +343,7 @@ def main() -> int:
             "figures": figures(runs),
             "runs": runs,
             "command": command,
+            "writers": args.writers,
             "machine": machine(),
             "load_average_1_5_15": os.getloadavg(),
             "date": time.strftime("%Y-%m-%d %H:%M %Z"),

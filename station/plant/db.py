@@ -127,13 +127,15 @@ RESULT_COLUMNS = (
 )
 # A batch of results is copied into a temporary table, then moved over in one statement that
 # skips the result ids already stored and returns the new ones. The staging table compresses
-# the payload as `result` does (lz4), so the move keeps the compressed value as it is.
+# the payload as `result` does (lz4), so the move keeps the compressed value as it is. Rows go in
+# result id order, so concurrent writers that share ids take their row locks in one order
+# (one waits for the other instead of a deadlock).
 STAGING = (
     "CREATE TEMP TABLE IF NOT EXISTS result_in "
     "(LIKE result INCLUDING DEFAULTS INCLUDING COMPRESSION) ON COMMIT DELETE ROWS"
 )
 MOVE_RESULTS = f"""
-INSERT INTO result ({RESULT_COLUMNS}) SELECT {RESULT_COLUMNS} FROM result_in
+INSERT INTO result ({RESULT_COLUMNS}) SELECT {RESULT_COLUMNS} FROM result_in ORDER BY result_id
 ON CONFLICT (result_id) DO NOTHING
 RETURNING result_id
 """

@@ -33,6 +33,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--connect", action="append", default=[], metavar="ENDPOINT")
     p.add_argument("--zenoh-config", help="JSON5 Zenoh session config (config/zenoh/plant/)")
     p.add_argument("--max-batch", type=int, default=500, help="samples per transaction at most")
+    p.add_argument("--writers", type=int, default=2, help="writer threads, each its own connection")
     p.add_argument("--backfill-timeout-s", type=float, default=10.0)
     p.add_argument(
         "--reconcile-s",
@@ -59,7 +60,7 @@ def main(argv: list[str] | None = None) -> int:
     for sig in (signal.SIGTERM, signal.SIGINT):
         signal.signal(sig, lambda *_: stop.set())
     notifier = Notifier()
-    writer = Writer(args.dsn, max_batch=args.max_batch)
+    writer = Writer(args.dsn, max_batch=args.max_batch, writers=args.writers)
     try:
         writer.start()
     except MigrationError as exc:

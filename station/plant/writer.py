@@ -6,8 +6,10 @@ a commit has gone through and the queue is below half full again, the writer han
 station to `on_gap`, and the collector backfills it from its history. The writer thread takes
 whatever is queued (up to `max_batch` samples), parses it (`station.plant.records`; bad input
 goes to quarantine, logged) and commits it in one transaction, so commits batch by themselves
-under load and a lone result is committed at once. A database that fails is retried with the
-same batch, reconnecting, until it answers.
+under load and a lone result is committed at once. With `writers` > 1, that many threads do
+this side by side, each on its own connection (one parses while another's transaction runs in
+PostgreSQL). A database that fails is retried with the same batch, reconnecting, until it
+answers.
 """
 
 from __future__ import annotations
@@ -78,7 +80,10 @@ class Writer:
         max_batch: int = 500,
         queue_size: int = 10_000,
         on_gap: Callable[[str], None] | None = None,
+        writers: int = 2,
     ) -> None:
+        if writers < 1:
+            raise ValueError(f"writers: at least 1, got {writers}")
         self.dsn = dsn
         self.max_batch = max_batch
         self.queue: queue.Queue[Sample] = queue.Queue(queue_size)
@@ -86,15 +91,22 @@ class Writer:
         self.gaps: set[str] = set()
         self.counters = Counters()
         self._stop = threading.Event()
-        self._db: PlantDb | None = None
-        self._thread = threading.Thread(target=self._run, name="plant-writer", daemon=True)
+        self._lock = threading.Lock()  # counters and gaps
+        self._threads = [
+            threading.Thread(target=self._run, name=f"plant-writer-{i}", daemon=True)
+            for i in range(writers)
+        ]
 
     def start(self) -> None:
-        self._db = PlantDb(self.dsn)
-        applied = self._db.migrate()
+        db = PlantDb(self.dsn)
+        try:
+            applied = db.migrate()
+        finally:
+            db.close()
         if applied:
             log.info("database migrated: versions %s applied", applied)
-        self._thread.start()
+        for thread in self._threads:
+            thread.start()
 
     def submit(self, sample: Sample) -> bool:
         """Queue a sample (any thread, never blocks); False if the queue was full."""
@@ -105,17 +117,17 @@ class Writer:
             station = station_of(sample.key)
             log.warning("writer queue full: %s dropped (backfill will fetch it)", sample.key)
             if station is not None:
-                self.gaps.add(station)
+                with self._lock:
+                    self.gaps.add(station)
             return False
         return True
 
     def stop(self, timeout_s: float = 30.0) -> None:
-        """Commit what is queued, then stop the thread and close the connection."""
+        """Commit what is queued, then stop the threads (each closes its connection)."""
         self._stop.set()
-        if self._thread.is_alive():
-            self._thread.join(timeout_s)
-        if self._db is not None:
-            self._db.close()
+        for thread in self._threads:
+            if thread.is_alive():
+                thread.join(timeout_s)
 
     def _take(self) -> list[Sample]:
         try:
@@ -131,55 +143,65 @@ class Writer:
         return samples
 
     def _run(self) -> None:
-        while True:
-            samples = self._take()
-            if not samples:
-                if self._stop.is_set():
+        db: list[PlantDb | None] = [None]  # this thread's connection, (re)opened by _commit
+        try:
+            while True:
+                samples = self._take()
+                if not samples:
+                    if self._stop.is_set():
+                        return
+                    continue
+                batch = to_batch(samples)
+                stored = self._commit(db, batch)
+                if stored is None:  # stopping while the database is down: backfilled later
                     return
-                continue
-            self.counters.received += len(samples)
-            batch = to_batch(samples)
-            stored = self._commit(batch)
-            if stored is None:  # stopping while the database is down: the rest is backfilled
-                return
+                self._count(len(samples), stored)
+        finally:
+            if db[0] is not None:
+                db[0].close()
+
+    def _count(self, received: int, stored: Stored) -> None:
+        with self._lock:
             c = self.counters
+            c.received += received
             c.batches += 1
             c.stored += len(stored.new_results)
             c.duplicates += stored.duplicate_results
             c.calibrations += stored.calibrations
             c.quarantined += stored.quarantined
+            gaps = []
             if self.gaps and self.queue.qsize() < self.queue.maxsize // 2:
-                for station in sorted(self.gaps):
-                    self.gaps.discard(station)
-                    if self.on_gap is not None:
-                        self.on_gap(station)
+                gaps, self.gaps = sorted(self.gaps), set()
+        for station in gaps:
+            if self.on_gap is not None:
+                self.on_gap(station)
 
-    def _commit(self, batch: Batch) -> Stored | None:
+    def _commit(self, db: list[PlantDb | None], batch: Batch) -> Stored | None:
         attempt = 0
         while True:
             try:
-                if self._db is None:
-                    self._db = PlantDb(self.dsn)
+                if db[0] is None:
+                    db[0] = PlantDb(self.dsn)
                 try:
-                    return self._db.store_batch(batch)
+                    return db[0].store_batch(batch)
                 except (psycopg.DataError, psycopg.IntegrityError, psycopg.ProgrammingError):
-                    return self._one_by_one(batch)
+                    return self._one_by_one(db[0], batch)
             except psycopg.Error as exc:
-                self.counters.db_errors += 1
+                with self._lock:
+                    self.counters.db_errors += 1
                 wait = RETRY_S[min(attempt, len(RETRY_S) - 1)]
                 log.error("database write failed (%s); retrying in %.1f s", exc, wait)
-                if self._db is not None:
-                    self._db.close()
-                    self._db = None
+                if db[0] is not None:
+                    db[0].close()
+                    db[0] = None
                 if self._stop.wait(wait):
                     log.error("stopping with %d samples not written", len(batch))
                     return None
                 attempt += 1
 
-    def _one_by_one(self, batch: Batch) -> Stored:
+    def _one_by_one(self, db: PlantDb, batch: Batch) -> Stored:
         """A batch the database refused for its content: each item alone, and the ones it
         still refuses into quarantine with the database's reason."""
-        assert self._db is not None
         new: list[str] = []
         dup = cal = quarantined = 0
         singles = [Batch(results=[r]) for r in batch.results]
@@ -187,14 +209,14 @@ class Writer:
         singles += [Batch(quarantine=[q]) for q in batch.quarantine]
         for single in singles:
             try:
-                stored = self._db.store_batch(single)
+                stored = db.store_batch(single)
             except (psycopg.DataError, psycopg.IntegrityError, psycopg.ProgrammingError) as exc:
                 record = (single.results or single.calibrations)[0][0]
                 reason = f"{record.key}: the database refused it: {exc}"
                 log.warning("quarantined: %s", reason)
                 payload = json.dumps(record.payload).encode()
                 q = Quarantined(record.key, payload, reason, utc_now(), station_of(record.key))
-                stored = self._db.store_batch(Batch(quarantine=[q]))
+                stored = db.store_batch(Batch(quarantine=[q]))
             new += stored.new_results
             dup += stored.duplicate_results
             cal += stored.calibrations
