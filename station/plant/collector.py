@@ -3,11 +3,14 @@
 - Subscribes to `station/*/results/**` and `station/*/calibration/**`; every sample goes to
   the writer's queue as it arrives (nothing else happens on the Zenoh thread).
 - Backfill: a station is backfilled from its history queryables (`station/<id>/history/
-  results/**`, the newest 100 results, and `.../history/calibration/**`) when its liveliness
+  results/**`, paged back from the newest, and `.../history/calibration/**`) when its liveliness
   token `station/<id>/alive` appears — at start for every station already alive (a
   liveliness subscriber with history), and again whenever a station comes back after a link
   or process went down — and when the writer had to drop one of its samples (queue full).
-  The replies go through the same queue; `on conflict do nothing` keeps what was stored once.
+  The results are asked for a page at a time (`?limit=<page>;before=<oldest of the last
+  page>`); the ones not yet in PostgreSQL are queued, and paging stops at the first page that
+  holds no new result or is not full, so an outage of any length is filled in. The replies go
+  through the same queue; `on conflict do nothing` keeps what was stored once.
 - Answers `plant/history/**` (docs/plant.md) from its own read connection, off the Zenoh
   thread.
 """
@@ -23,8 +26,10 @@ from concurrent.futures import ThreadPoolExecutor
 from datetime import datetime
 from typing import Any
 
+import psycopg
 import zenoh
 
+from station.api.keys import HISTORY_LIMIT_DEFAULT, HISTORY_LIMIT_MAX
 from station.plant import keys
 from station.plant.db import PlantDb, utc_now
 from station.plant.writer import Sample, Writer
@@ -47,12 +52,16 @@ class Collector:
         read_db: Callable[[], PlantDb],
         backfill_timeout_s: float = 10.0,
         reconcile_s: float = 0.0,
+        backfill_page: int = HISTORY_LIMIT_DEFAULT,
     ) -> None:
+        if not 1 <= backfill_page <= HISTORY_LIMIT_MAX:
+            raise ValueError(f"backfill_page: 1..{HISTORY_LIMIT_MAX}, got {backfill_page}")
         self.session = session
         self.writer = writer
         self.read_db = read_db
         self.backfill_timeout_s = backfill_timeout_s
         self.reconcile_s = reconcile_s
+        self.backfill_page = backfill_page
         self.alive: set[str] = set()
         self.backfills = 0
         self._entities: list[Any] = []
@@ -62,7 +71,8 @@ class Collector:
         self._stop = threading.Event()
         self._backfiller = threading.Thread(target=self._backfill_loop, name="plant-backfill")
         self._queries = ThreadPoolExecutor(1, thread_name_prefix="plant-query")
-        self._db: PlantDb | None = None
+        self._db: PlantDb | None = None  # the query thread's connection
+        self._backfill_db: PlantDb | None = None  # the backfill thread's
 
     # --- lifecycle --------------------------------------------------------------------------
 
@@ -94,8 +104,9 @@ class Collector:
         self._wanted.put(None)
         self._backfiller.join(self.backfill_timeout_s + 5)
         self._queries.shutdown(wait=True, cancel_futures=True)
-        if self._db is not None:
-            self._db.close()
+        for db in (self._db, self._backfill_db):
+            if db is not None:
+                db.close()
 
     # --- live samples (Zenoh threads) -------------------------------------------------------
 
@@ -144,21 +155,58 @@ class Collector:
                 log.exception("backfill of %s failed", station)
 
     def backfill(self, station: str) -> int:
-        """Query the station's history; every reply is queued as a 'backfill' sample."""
-        n = 0
-        for selector in (keys.history_results(station), keys.history_calibration(station)):
-            replies = self.session.get(selector, timeout=self.backfill_timeout_s)
-            for reply in replies:
-                if reply.ok is None:
-                    log.warning("%s: error reply %s", selector, reply.err.payload.to_string())  # type: ignore[union-attr]  # zenoh: err set when ok is None
-                    continue
-                s = reply.ok
-                self.writer.submit(
-                    Sample(str(s.key_expr), s.payload.to_bytes(), "backfill", utc_now())
-                )
-                n += 1
+        """Query the station's history; the records to store are queued as 'backfill'
+        samples. Returns how many were queued."""
+        n = self._backfill_results(station)
+        for reply in self._history(keys.history_calibration(station)):
+            self.writer.submit(Sample(*reply, "backfill", utc_now()))
+            n += 1
         self.backfills += 1
         return n
+
+    def _backfill_results(self, station: str) -> int:
+        """Page back through the station's results until a page brings nothing new or is the
+        last; queue the results PostgreSQL does not hold."""
+        n, before = 0, None
+        while not self._stop.is_set():
+            page = self._history(keys.history_results_page(station, self.backfill_page, before))
+            ids = [key.rsplit("/", 1)[1] for key, _ in page]
+            known = self._known(ids)
+            for key, payload in page:
+                if known is None or key.rsplit("/", 1)[1] not in known:
+                    self.writer.submit(Sample(key, payload, "backfill", utc_now()))
+                    n += 1
+            if known is None or len(page) < self.backfill_page or not set(ids) - known:
+                break
+            before = ids[-1]  # replies come newest first: page back from the oldest
+        return n
+
+    def _known(self, result_ids: list[str]) -> set[str] | None:
+        """The ids already stored; None if the database cannot say (then this page is queued
+        whole, the writer's `on conflict` keeps each result once, and paging stops there: the
+        next backfill of the station goes further)."""
+        if not result_ids:
+            return set()
+        try:
+            if self._backfill_db is None:
+                self._backfill_db = self.read_db()
+            return self._backfill_db.known_results(result_ids)
+        except psycopg.Error as exc:
+            log.warning("backfill: stored ids unknown (%s); queueing this page only", exc)
+            if self._backfill_db is not None:
+                self._backfill_db.close()
+                self._backfill_db = None
+            return None
+
+    def _history(self, selector: str) -> list[tuple[str, bytes]]:
+        """(key, payload) of every record reply, in the order received; error replies logged."""
+        out = []
+        for reply in self.session.get(selector, timeout=self.backfill_timeout_s):
+            if reply.ok is None:
+                log.warning("%s: error reply %s", selector, reply.err.payload.to_string())  # type: ignore[union-attr]  # zenoh: err set when ok is None
+                continue
+            out.append((str(reply.ok.key_expr), reply.ok.payload.to_bytes()))
+        return out
 
     def _reconcile_loop(self) -> None:
         while not self._stop.wait(self.reconcile_s):

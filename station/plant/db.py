@@ -308,6 +308,14 @@ class PlantDb:
         with self.conn.transaction():
             return [tuple(r) for r in self.conn.execute(sql, [*args, limit]).fetchall()]
 
+    def known_results(self, result_ids: list[str]) -> set[str]:
+        """Which of these result ids are stored."""
+        with self.conn.transaction():
+            rows = self.conn.execute(
+                "SELECT result_id FROM result WHERE result_id = ANY(%s)", (result_ids,)
+            ).fetchall()
+        return {r[0] for r in rows}
+
     def stations(self) -> list[dict[str, Any]]:
         """Per station: how many results, the last finished and stored times, quarantined."""
         sql = """

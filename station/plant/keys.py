@@ -38,6 +38,13 @@ def history_results(station: str) -> str:
     return StationKeys(station).history("results")
 
 
+def history_results_page(station: str, limit: int, before: str | None) -> str:
+    """Selector for one page of a station's results, newest first: the `limit` stored before
+    result `before` (None: the newest); docs/zenoh-api.md."""
+    cursor = "" if before is None else f";before={before}"
+    return f"{history_results(station)}?limit={limit}{cursor}"
+
+
 def history_results_reply(station: str, body_id: str, result_id: str) -> str:
     return StationKeys(station).history("results", f"{body_id}/{result_id}")
 

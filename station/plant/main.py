@@ -36,6 +36,9 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--writers", type=int, default=2, help="writer threads, each its own connection")
     p.add_argument("--backfill-timeout-s", type=float, default=10.0)
     p.add_argument(
+        "--backfill-page", type=int, default=100, help="results per history query (1..1000)"
+    )
+    p.add_argument(
         "--reconcile-s",
         type=float,
         default=0.0,
@@ -73,6 +76,7 @@ def main(argv: list[str] | None = None) -> int:
         lambda: PlantDb(args.dsn),
         backfill_timeout_s=args.backfill_timeout_s,
         reconcile_s=args.reconcile_s,
+        backfill_page=args.backfill_page,
     )
     collector.start()
     notifier.ready("collecting")

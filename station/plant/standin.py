@@ -4,7 +4,8 @@
 of its own: it keeps every result it makes (newest last, as a store would) before publishing it
 on `station/<id>/results/<body_id>`, publishes one calibration per robot on
 `station/<id>/calibration/<robot>`, holds the liveliness token `station/<id>/alive`, and
-answers `station/<id>/history/results/**` (newest 100, one reply per result on
+answers `station/<id>/history/results/**` (newest first, paged by `limit` and `before` as
+the daemon's: station/daemon/history.py; one reply per result on
 `.../history/results/<body_id>/<result_id>`) and `.../history/calibration/**` as the daemon
 does. Results are schema 1 with every feature of a features file (config/features.toml): the
 deviations are drawn from a normal distribution (mm, in W), so verdicts and statuses vary.
@@ -20,10 +21,10 @@ from typing import Any
 import numpy as np
 import zenoh
 
+from station.daemon.history import page_of
 from station.features import FeatureList
 from station.plant import keys
 
-HISTORY_LIMIT = 100
 ROBOTS = ("r1", "r2", "r3", "r4")
 
 
@@ -171,14 +172,26 @@ class StandInStation:
     # --- history (Zenoh threads) ------------------------------------------------------------
 
     def _on_results(self, query: zenoh.Query) -> None:
+        try:
+            page = page_of(dict(query.parameters))
+        except ValueError as exc:
+            query.reply_err(json.dumps({"ok": False, "error": str(exc)}))
+            return
         with self._lock:
-            newest = self.results[-HISTORY_LIMIT:][::-1]
+            newest = self.results[::-1]
+        if page.before is not None:
+            ids = [r["result_id"] for r in newest]
+            if page.before not in ids:
+                error = f"parameter before: no stored result {page.before!r}"
+                query.reply_err(json.dumps({"ok": False, "error": error}))
+                return
+            newest = newest[ids.index(page.before) + 1 :]
         body = str(query.key_expr).split("/")[4:5]
+        if body and body[0] not in ("*", "**"):
+            newest = [r for r in newest if r["body_id"] == body[0]]
         wanted = zenoh.KeyExpr(str(query.key_expr))
-        for r in newest:
+        for r in newest[: page.limit]:
             key = keys.history_results_reply(self.id, r["body_id"], r["result_id"])
-            if body and body[0] not in ("*", "**") and body[0] != r["body_id"]:
-                continue
             if wanted.intersects(zenoh.KeyExpr(key)):
                 query.reply(key, json.dumps(r), encoding=zenoh.Encoding.APPLICATION_JSON)
 

@@ -228,3 +228,25 @@ def test_reconcile_fetches_a_result_whose_publication_was_lost(plant, dsn):
     )
     lost = s.make_result()  # stored at the station, never published (a dropped sample)
     wait_until(lambda: stored(dsn) == [lost["result_id"]], "the periodic backfill")
+
+
+def test_an_outage_longer_than_a_history_page_is_paged_back(plant, dsn):
+    """35 results made while the collector was down, history pages of 10: the backfill pages
+    back (`?limit=10;before=<id>`) until a page holds nothing new, and stores every one."""
+    mesh, stations = plant
+    s = stations["sides"]
+    mesh.start_collector(dsn, "--backfill-page", "10")
+    wait_until(s.collected, "the collector's subscription")
+    for _ in range(3):
+        s.publish(s.make_result())
+    wait_until(lambda: set(stored(dsn)) == made(stations), "the live results")
+    mesh.kill("collector")
+    for _ in range(35):
+        s.publish(s.make_result())  # nobody collects these live
+    mesh.start_collector(dsn, "--backfill-page", "10")
+    wait_until(lambda: set(stored(dsn)) == made(stations), "all 38 after the backfill")
+    assert len(stored(dsn)) == 38
+    (backfill,) = one(dsn, "SELECT count(*) FROM result WHERE source = 'backfill'")
+    assert backfill == 35
+    assert "station sides: 39 history records queued" in mesh.log("collector")  # + 4 cals
+    assert "Traceback" not in mesh.log("collector")
