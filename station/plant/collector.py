@@ -199,9 +199,14 @@ class Collector:
             return None
 
     def _history(self, selector: str) -> list[tuple[str, bytes]]:
-        """(key, payload) of every record reply, in the order received; error replies logged."""
+        """(key, payload) of every record reply, in the order the station sent them (no
+        consolidation: the default one may hold replies back and hand them on in any order);
+        error replies logged."""
         out = []
-        for reply in self.session.get(selector, timeout=self.backfill_timeout_s):
+        replies = self.session.get(
+            selector, timeout=self.backfill_timeout_s, consolidation=zenoh.ConsolidationMode.NONE
+        )
+        for reply in replies:
             if reply.ok is None:
                 log.warning("%s: error reply %s", selector, reply.err.payload.to_string())  # type: ignore[union-attr]  # zenoh: err set when ok is None
                 continue

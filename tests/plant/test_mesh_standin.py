@@ -9,6 +9,7 @@ after a re-delivery, and with bad input on the bus, which is quarantined.
 from __future__ import annotations
 
 import json
+import re
 from pathlib import Path
 
 import psycopg
@@ -248,5 +249,8 @@ def test_an_outage_longer_than_a_history_page_is_paged_back(plant, dsn):
     assert len(stored(dsn)) == 38
     (backfill,) = one(dsn, "SELECT count(*) FROM result WHERE source = 'backfill'")
     assert backfill == 35
-    assert "station sides: 39 history records queued" in mesh.log("collector")  # + 4 cals
+    queued = [
+        int(n) for n in re.findall(r"station sides: (\d+) history records", mesh.log("collector"))
+    ]
+    assert queued[-1] == 35 + 4  # each result once (pages do not overlap), the calibrations
     assert "Traceback" not in mesh.log("collector")
