@@ -108,3 +108,24 @@ def test_a_full_queue_drops_and_asks_for_a_backfill_once_there_is_room(dsn):
     wait_until(lambda: gaps == ["sim1"], "the backfill request")
     writer.stop()
     assert writer.counters.stored == 2
+
+
+def test_two_writers_store_each_result_once(dsn):
+    """Two writer threads on their own connections take batches side by side; every result
+    is queued twice (live and backfill), so they often hold the same ids at once."""
+    writer = Writer(dsn, max_batch=7, writers=2)
+    writer.start()
+    results = [{**RESULT, "result_id": f"r{i:03d}"} for i in range(60)]
+    for r in results:
+        writer.submit(sample(K.results("WSM1"), r))
+        writer.submit(sample(K.results("WSM1"), r, source="backfill"))
+    wait_until(lambda: writer.counters.received == 120, "both copies of every result")
+    writer.stop()
+    assert writer.counters.db_errors == 0
+    assert (writer.counters.stored, writer.counters.duplicates) == (60, 60)
+    with psycopg.connect(dsn) as conn:
+        assert conn.execute(
+            "SELECT count(*), count(DISTINCT result_id) FROM result"
+        ).fetchone() == (60, 60)
+        (features,) = conn.execute("SELECT count(*) FROM result_feature").fetchone()
+    assert features == 60 * len(RESULT["features"])
