@@ -18,6 +18,7 @@ import signal
 import sys
 import threading
 
+from station.api.keys import HISTORY_LIMIT_DEFAULT, HISTORY_LIMIT_MAX
 from station.plant.collector import Collector
 from station.plant.db import MigrationError, PlantDb
 from station.plant.writer import Writer
@@ -36,7 +37,10 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--writers", type=int, default=2, help="writer threads, each its own connection")
     p.add_argument("--backfill-timeout-s", type=float, default=10.0)
     p.add_argument(
-        "--backfill-page", type=int, default=100, help="results per history query (1..1000)"
+        "--backfill-page",
+        type=int,
+        default=HISTORY_LIMIT_DEFAULT,
+        help="results per history query (1..1000)",
     )
     p.add_argument(
         "--reconcile-s",
@@ -49,6 +53,10 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     args = p.parse_args(argv)
     if not args.dsn:
         p.error("--dsn (or $PLANT_DSN) is required")
+    if not 1 <= args.backfill_page <= HISTORY_LIMIT_MAX:
+        p.error(f"--backfill-page: 1..{HISTORY_LIMIT_MAX}, got {args.backfill_page}")
+    if args.writers < 1:
+        p.error(f"--writers: at least 1, got {args.writers}")
     if not args.connect and not args.zenoh_config:
         p.error("give --connect ENDPOINT or --zenoh-config FILE")
     return args

@@ -151,19 +151,20 @@ class Writer:
                     if self._stop.is_set():
                         return
                     continue
+                with self._lock:
+                    self.counters.received += len(samples)
                 batch = to_batch(samples)
                 stored = self._commit(db, batch)
                 if stored is None:  # stopping while the database is down: backfilled later
                     return
-                self._count(len(samples), stored)
+                self._count(stored)
         finally:
             if db[0] is not None:
                 db[0].close()
 
-    def _count(self, received: int, stored: Stored) -> None:
+    def _count(self, stored: Stored) -> None:
         with self._lock:
             c = self.counters
-            c.received += received
             c.batches += 1
             c.stored += len(stored.new_results)
             c.duplicates += stored.duplicate_results

@@ -119,7 +119,7 @@ def test_two_writers_store_each_result_once(dsn):
     for r in results:
         writer.submit(sample(K.results("WSM1"), r))
         writer.submit(sample(K.results("WSM1"), r, source="backfill"))
-    wait_until(lambda: writer.counters.received == 120, "both copies of every result")
+    wait_until(lambda: writer.counters.stored + writer.counters.duplicates == 120, "both copies")
     writer.stop()
     assert writer.counters.db_errors == 0
     assert (writer.counters.stored, writer.counters.duplicates) == (60, 60)
