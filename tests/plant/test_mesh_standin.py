@@ -236,11 +236,10 @@ def test_an_outage_longer_than_a_history_page_is_paged_back(plant, dsn):
     back (`?limit=10;before=<id>`) until a page holds nothing new, and stores every one."""
     mesh, stations = plant
     s = stations["sides"]
-    mesh.start_collector(dsn, "--backfill-page", "10")
-    wait_until(s.collected, "the collector's subscription")
     for _ in range(3):
-        s.publish(s.make_result())
-    wait_until(lambda: set(stored(dsn)) == made(stations), "the live results")
+        s.publish(s.make_result())  # before the collector: its start backfill brings them
+    mesh.start_collector(dsn, "--backfill-page", "10")
+    wait_until(lambda: set(stored(dsn)) == made(stations), "the first 3 results")
     mesh.kill("collector")
     for _ in range(35):
         s.publish(s.make_result())  # nobody collects these live
@@ -248,7 +247,7 @@ def test_an_outage_longer_than_a_history_page_is_paged_back(plant, dsn):
     wait_until(lambda: set(stored(dsn)) == made(stations), "all 38 after the backfill")
     assert len(stored(dsn)) == 38
     (backfill,) = one(dsn, "SELECT count(*) FROM result WHERE source = 'backfill'")
-    assert backfill == 35
+    assert backfill == 38
     queued = [
         int(n) for n in re.findall(r"station sides: (\d+) history records", mesh.log("collector"))
     ]
