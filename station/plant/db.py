@@ -126,13 +126,16 @@ RESULT_COLUMNS = (
     "schema_version, source, zenoh_key, received_at, payload"
 )
 # A batch of results is copied into a temporary table, then moved over in one statement that
-# skips the result ids already stored and returns the new ones.
+# skips the result ids already stored and returns the new ones. The staging table compresses
+# the payload as `result` does (lz4), so the move keeps the compressed value as it is. Rows go in
+# result id order, so concurrent writers that share ids take their row locks in one order
+# (one waits for the other instead of a deadlock).
 STAGING = (
-    "CREATE TEMP TABLE IF NOT EXISTS result_in (LIKE result INCLUDING DEFAULTS) "
-    "ON COMMIT DELETE ROWS"
+    "CREATE TEMP TABLE IF NOT EXISTS result_in "
+    "(LIKE result INCLUDING DEFAULTS INCLUDING COMPRESSION) ON COMMIT DELETE ROWS"
 )
 MOVE_RESULTS = f"""
-INSERT INTO result ({RESULT_COLUMNS}) SELECT {RESULT_COLUMNS} FROM result_in
+INSERT INTO result ({RESULT_COLUMNS}) SELECT {RESULT_COLUMNS} FROM result_in ORDER BY result_id
 ON CONFLICT (result_id) DO NOTHING
 RETURNING result_id
 """
@@ -304,6 +307,14 @@ class PlantDb:
         )
         with self.conn.transaction():
             return [tuple(r) for r in self.conn.execute(sql, [*args, limit]).fetchall()]
+
+    def known_results(self, result_ids: list[str]) -> set[str]:
+        """Which of these result ids are stored."""
+        with self.conn.transaction():
+            rows = self.conn.execute(
+                "SELECT result_id FROM result WHERE result_id = ANY(%s)", (result_ids,)
+            ).fetchall()
+        return {r[0] for r in rows}
 
     def stations(self) -> list[dict[str, Any]]:
         """Per station: how many results, the last finished and stored times, quarantined."""
