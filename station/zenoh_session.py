@@ -18,9 +18,10 @@ import json
 import os
 import re
 import stat
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import cast
 
 import zenoh
 
@@ -161,3 +162,9 @@ def run_router(
     """A Python session in router mode: routes between clients (no zenohd needed). Without a
     config file it is the unauthenticated loopback router of the demo and the tests."""
     return zenoh.open(router_config(listen, config_file, dictionary_file))
+
+
+def selector_parameters(query: zenoh.Query) -> dict[str, str]:
+    """A query's selector parameters (`key?a=1;b=x`) as a dict (zenoh's stub types the
+    iteration of `Parameters` wrongly, hence the cast)."""
+    return dict(cast(Iterable[tuple[str, str]], query.parameters))

@@ -26,6 +26,7 @@ from pydantic import BaseModel
 from station.api.codec import as_dict, dumps, parse_command
 from station.api.keys import COMMANDS, HISTORY_SHAPES, StationKeys
 from station.api.models import Command
+from station.zenoh_session import selector_parameters
 
 log = logging.getLogger(__name__)
 
@@ -179,7 +180,7 @@ class StationApi:
         rest = selector[len(base) + 1 :] if selector.startswith(base + "/") else "**"
         try:
             wanted = zenoh.KeyExpr(selector)
-            rows = self.history[kind](rest, dict(query.parameters))
+            rows = self.history[kind](rest, selector_parameters(query))
             replied = 0
             for key_suffix, payload in rows:
                 key = self.keys.history(kind, key_suffix)

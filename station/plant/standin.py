@@ -24,6 +24,7 @@ import zenoh
 from station.daemon.history import page_of
 from station.features import FeatureList
 from station.plant import keys
+from station.zenoh_session import selector_parameters
 
 ROBOTS = ("r1", "r2", "r3", "r4")
 
@@ -173,7 +174,7 @@ class StandInStation:
 
     def _on_results(self, query: zenoh.Query) -> None:
         try:
-            page = page_of(dict(query.parameters))
+            page = page_of(selector_parameters(query))
         except ValueError as exc:
             query.reply_err(json.dumps({"ok": False, "error": str(exc)}))
             return

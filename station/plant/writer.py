@@ -181,12 +181,13 @@ class Writer:
         attempt = 0
         while True:
             try:
-                if db[0] is None:
-                    db[0] = PlantDb(self.dsn)
+                conn = db[0]
+                if conn is None:
+                    conn = db[0] = PlantDb(self.dsn)
                 try:
-                    return db[0].store_batch(batch)
+                    return conn.store_batch(batch)
                 except (psycopg.DataError, psycopg.IntegrityError, psycopg.ProgrammingError):
-                    return self._one_by_one(db[0], batch)
+                    return self._one_by_one(conn, batch)
             except psycopg.Error as exc:
                 with self._lock:
                     self.counters.db_errors += 1
