@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import contextlib
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -27,6 +27,8 @@ from station.config.calibration_postures import CalibrationPostures, load_calibr
 from station.devices import RobotDrivers, StationDrivers, build_drivers
 from station.features import FeatureList, load_features
 from station.kinematics import RobotModel, load_robot_model
+from station.kinematics.model_config import load_robot_config
+from station.quality.feature_uncertainty import ChainUncertainty
 from station.store.calibrations import CalibrationStore
 from station.store.results import ResultStore
 from station.vision.sensor import SensorModel, load_sensor_model
@@ -41,6 +43,7 @@ class RobotSetup:
     poses: PoseSource | None
     calibration: dict[str, Any] | None
     unusable: str = ""  # why there is no pose source (no or the wrong calibration)
+    uncertainty: ChainUncertainty | None = None  # U95 of its features (issue 17)
 
 
 @dataclass
@@ -62,6 +65,8 @@ class Station:
     results: ResultStore
     methods: Mapping[str, Method]
     """Calibration method name -> the method (`station.calibration.methods`)."""
+    repeatability_mm: dict[str, float | None] = field(default_factory=dict)
+    """Per robot the ISO 9283 repeatability of its model file (None: not stated)."""
 
     @classmethod
     def from_config(
@@ -101,6 +106,10 @@ class Station:
             calibrations=CalibrationStore(state / "calibrations.sqlite"),
             results=ResultStore(state / "results.sqlite"),
             methods=METHODS,
+            repeatability_mm={
+                r.name: load_robot_config(base / r.model_file).robot.repeatability_mm
+                for r in config.robots
+            },
         )
 
     @property
@@ -158,6 +167,9 @@ class Station:
             else:
                 setup.poses = pose_source(robot.name, record.record)
                 setup.calibration = {"method": record.method, "id": record.id}
+                setup.uncertainty = ChainUncertainty(
+                    robot.name, record.record, self.repeatability_mm.get(robot.name)
+                )
             setups[robot.name] = setup
         return setups
 

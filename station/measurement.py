@@ -45,6 +45,7 @@ def not_measured(
         "normal_tolerance_mm": feature.normal_tolerance_mm,
         "calibration": calibration,
         "quality": quality,
+        "U95_mm": None,
     }
 
 

@@ -138,6 +138,7 @@ class PostureTiming(_Open):
     joints: float
     capture: float
     vision: float
+    uncertainty: float | None = None  # U95 of the feature (issue 17)
 
 
 class FeatureResult(_Open):
@@ -161,6 +162,10 @@ class FeatureResult(_Open):
     quality: dict[str, Any] | None
     joints_deg: list[float] | None = None
     timing_ms: PostureTiming | None = None
+    # issue 17: expanded uncertainty (95 %), mm: 3D for holes, along the normal for surface
+    # points; `uncertainty` its terms and what it lacks (docs/quality.md "Uncertainty")
+    U95_mm: float | None = None
+    uncertainty: dict[str, Any] | None = None
 
 
 class CycleResult(_Open):

@@ -24,7 +24,7 @@ it still loads (the uncertainty then says it lacks the calibration term).
 from __future__ import annotations
 
 from collections.abc import Iterable, Mapping, Sequence
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -32,6 +32,9 @@ from station.calibration.artefacts import key_frame
 from station.calibration.cell import CellData
 from station.calibration.errors import CalibrationError
 from station.geometry import GeometryError, compose, invert
+
+if TYPE_CHECKING:  # the module imports scipy: loaded on first use
+    from station.kinematics.identification import IdentificationResult
 
 COVARIANCE_SCHEMA = 1
 KEY_DRAWS = 200
@@ -52,7 +55,9 @@ def adjoint(H: np.ndarray) -> np.ndarray:
     return A
 
 
-def chain_covariance(transforms: Sequence[np.ndarray], covs: Sequence[np.ndarray | None]) -> np.ndarray:
+def chain_covariance(
+    transforms: Sequence[np.ndarray], covs: Sequence[np.ndarray | None]
+) -> np.ndarray:
     """Covariance (6×6, right perturbation of the product) of H_1 · … · H_n; None: exact."""
     if len(transforms) != len(covs):
         raise CalibrationError(f"chain: {len(transforms)} transforms, {len(covs)} covariances")
@@ -157,17 +162,25 @@ def _matrix(cov: np.ndarray) -> list[list[float]]:
     return sym.tolist()
 
 
+def fiducial_covariance(
+    H_w_t: np.ndarray, residuals_mm: Mapping[str, float], cell: CellData
+) -> np.ndarray:
+    """6×6 covariance of H_w_t (frame T) from the fiducial registration and its residuals."""
+    fid_w = cell.artefacts.fixture.fiducials()
+    names = sorted(residuals_mm)
+    H = np.asarray(H_w_t, float)
+    P_t = (np.array([fid_w[n] for n in names]) - H[:3, 3]) @ H[:3, :3]
+    return registration_covariance(P_t, residual_sigma([[residuals_mm[n] for n in names]]))
+
+
 def method1_covariances(record: Mapping[str, Any], cell: CellData) -> dict[str, Any]:
     """The covariance block of a method-1 record: per robot the 6×6 of H_w_s(j) for each
     posture (frame S) and the σ used; raises CalibrationError when the record lacks a part."""
     robots = record["robots"]
-    fid_w = cell.artefacts.fixture.fiducials()
     fid_res = record["fiducial_residuals_mm"]
     H_w_t = np.array(record["H_w_t"])
-    names = sorted(fid_res)
-    sigma_fid = residual_sigma([[fid_res[n] for n in names]])
-    P_t = (np.array([fid_w[n] for n in names]) - H_w_t[:3, 3]) @ H_w_t[:3, :3]
-    cov_w_t = registration_covariance(P_t, sigma_fid)
+    sigma_fid = residual_sigma([fid_res.values()])
+    cov_w_t = fiducial_covariance(H_w_t, fid_res, cell)
     nests_g = cell.artefacts.target.nests()
     sigma_plate = residual_sigma(r["plate_residuals_mm"].values() for r in robots.values())
     out: dict[str, Any] = {
@@ -228,3 +241,38 @@ def handeye_covariance(
     xi = np.array([pose_log(compose(mean, T), compose(H, T)) for H in estimates])
     A = adjoint(T)
     return A @ np.diag(np.var(xi, axis=0, ddof=1) / len(estimates)) @ A.T
+
+
+def method2c_covariance(
+    ident: IdentificationResult,
+    H_f_s: np.ndarray,
+    handeye_estimates: Sequence[np.ndarray],
+    working_point_s_mm: np.ndarray,
+    tracker_std_mm: Sequence[float],
+) -> dict[str, Any]:
+    """The covariance block of a method-2c calibration (`Method2Calibration.covariance`):
+
+    - `parameters` / `matrix`: the identification's parameter covariance (internal units,
+      `station.kinematics.identification.point_jacobian`), the SMR offset left out (it is not
+      in the measuring chain; leaving rows and columns out is the marginal);
+    - `handeye_s`: the hand-eye's (`handeye_covariance` about the working point);
+    - `model_error_mm`: per coordinate, what the campaign's residual σ̂ holds beyond the
+      tracker's own noise (median σ it reported per shot): √(σ̂² − σ_tracker²), the pose error
+      the identified model does not explain (unmodelled terms, the encoders' unseen share of
+      the repeatability), taken to recur at any pose with that σ;
+    - `fiducials_w_t` is added by the procedure (`fiducial_covariance`).
+    """
+    keep = [i for i, n in enumerate(ident.parameters) if not n.startswith("smr.")]
+    sigma_t = float(np.median(tracker_std_mm)) if len(tracker_std_mm) else 0.0
+    model_error = float(np.sqrt(max(ident.sigma_fit_mm**2 - sigma_t**2, 0.0)))
+    return {
+        "schema": COVARIANCE_SCHEMA,
+        "parameters": [ident.parameters[i] for i in keep],
+        "units": "rad, mm, µrad per N·m (angles, lengths, compliances)",
+        "matrix": _matrix(ident.covariance[np.ix_(keep, keep)]),
+        "sigma_fit_mm": ident.sigma_fit_mm,
+        "sigma_tracker_mm": sigma_t,
+        "model_error_mm": model_error,
+        "handeye_s": _matrix(handeye_covariance(handeye_estimates, H_f_s, working_point_s_mm)),
+        "handeye_placements": len(handeye_estimates),
+    }

@@ -22,6 +22,7 @@ from station.calibration.cell import (
     measure_body_frame,
     target_nests_by_tracker,
 )
+from station.calibration.covariance import method1_covariances
 from station.calibration.errors import CalibrationError
 from station.calibration.instruments import Instruments, arm_key, probe_spheres, sensor_spheres
 from station.calibration.method1 import (
@@ -164,7 +165,7 @@ async def calibrate_method1(
         raise CalibrationError(f"calibrate: unknown robot(s) {unknown}")
     body = await measure_body_frame(proc, ins, cell)
     per_robot = {r: await calibrate_robot(proc, ins, cell, r, body.H) for r in robots}
-    return {
+    record = {
         "method": "posture",
         "H_w_t": jsonable(body.H),
         "fiducial_residuals_mm": body.residuals_mm,
@@ -172,3 +173,5 @@ async def calibrate_method1(
         "workload": dict(ins.counts),
         "events": proc.events,
     }
+    record["covariance"] = jsonable(method1_covariances(record, cell))
+    return record

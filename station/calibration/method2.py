@@ -31,6 +31,8 @@ class Method2Calibration:
 
     `model_kind` says whether `model` is the nominal table (method 2) or identified (method 2c).
     `info` holds the figures of how it was obtained (JSON-ready; reports, counts), unused here.
+    `covariance` (method 2c, optional: records made before it have none) is the block
+    `station.calibration.covariance.method2c_covariance` builds, read by the uncertainty.
     """
 
     robot: str
@@ -39,6 +41,7 @@ class Method2Calibration:
     model: RobotModel
     model_kind: ModelKind
     info: dict[str, Any] | None = None
+    covariance: dict[str, Any] | None = None
 
     def __post_init__(self) -> None:
         if self.model_kind not in MODEL_KINDS:
@@ -87,6 +90,8 @@ class Method2Calibration:
         }
         if self.info is not None:
             out["info"] = self.info
+        if self.covariance is not None:
+            out["covariance"] = self.covariance
         return out
 
     @classmethod
@@ -123,4 +128,5 @@ class Method2Calibration:
             model=model,
             model_kind=data["model_kind"],
             info=data.get("info"),
+            covariance=data.get("covariance"),
         )

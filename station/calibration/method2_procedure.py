@@ -52,6 +52,7 @@ from station.calibration.cell import (
     measure_body_frame,
     target_nests_by_tracker,
 )
+from station.calibration.covariance import fiducial_covariance, method2c_covariance
 from station.calibration.errors import CalibrationError
 from station.calibration.handeye import (
     handeye_identified_flange,
@@ -379,8 +380,23 @@ async def calibrate_robot_compensated(
         "handeye_spread_max_mm": flange.spread_max_mm,
         "handeye_spread_max_deg": flange.spread_max_deg,
     }
+    each_f_s = [invert(ident.H_t_b @ Hf) @ Hs for Hf, Hs in zip(H_b_f, H_t_s, strict=True)]
+    campaign = [
+        e
+        for e in proc.events
+        if e["kind"] == "tracker" and e["step"].startswith(f"{robot}.campaign.")
+    ]
+    covariance = method2c_covariance(
+        ident, H_f_s, each_f_s, p_cross_s, [float(np.mean(e["std_mm"])) for e in campaign]
+    )
     cal = Method2Calibration(
-        robot, H_w_t @ ident.H_t_b, H_f_s, ident.model, "identified", info=jsonable(info)
+        robot,
+        H_w_t @ ident.H_t_b,
+        H_f_s,
+        ident.model,
+        "identified",
+        info=jsonable(info),
+        covariance=jsonable(covariance),
     )
     return jsonable({"calibration": cal.to_dict(), "H_t_b": ident.H_t_b, "placements": placements})
 
@@ -403,6 +419,10 @@ async def _calibrate(
         _needs(cell, r)
     body = await measure_body_frame(proc, ins, cell)
     results = {r: await per_robot(proc, ins, cell, r, body.H) for r in robots}
+    if method == "kinematic_compensated":
+        cov_w_t = jsonable(fiducial_covariance(body.H, body.residuals_mm, cell))
+        for r in robots:
+            results[r]["calibration"]["covariance"]["fiducials_w_t"] = cov_w_t
     return {
         "method": method,
         "H_w_t": jsonable(body.H),

@@ -87,6 +87,8 @@ async def _measure_posture(
             H_w_s = setup.poses(feature.posture, joints.q_rad)
             result = await _vision(pool, setup, frame, feature, H_w_s)
             t4 = time.perf_counter()
+            if setup.uncertainty is not None:  # U95 (issue 17, station/quality)
+                result.update(setup.uncertainty.feature(feature, H_w_s, joints.q_rad, result))
             result["joints_deg"] = joints.q_deg.tolist()
             # move: the robot's motion and settling; capture: the camera's exposure and
             # transfer; joints + vision: the station's own work on this posture
@@ -95,6 +97,7 @@ async def _measure_posture(
                 "joints": 1e3 * (t2 - t1),
                 "capture": 1e3 * (t3 - t2),
                 "vision": 1e3 * (t4 - t3),
+                "uncertainty": 1e3 * (time.perf_counter() - t4),
             }
             return result
         except DeviceError as exc:

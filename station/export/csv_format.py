@@ -9,7 +9,9 @@ Columns (`CSV_COLUMNS`), all lengths in mm in the car-body frame W:
 - `measured_{x,y,z}_mm`, `nominal_{x,y,z}_mm`, `deviation_{x,y,z}_mm` (measured − nominal),
   `deviation_normal_mm` (along the outward normal), `diameter_mm` (holes);
 - `tolerance_mm`, `normal_tolerance_mm` (± limits; the latter empty when the result has none);
-- `calibration_method`, `calibration_id`: the calibration the feature was transformed with.
+- `calibration_method`, `calibration_id`: the calibration the feature was transformed with;
+- `U95_mm`: the expanded uncertainty (95 %; 3D for holes, along the normal for surface points,
+  docs/quality.md "Uncertainty"); empty when not measured or from a result without it.
 
 An empty cell is a null (not measured, not applicable); numbers are written in Python's
 shortest round-trip form, so a value read back is the value stored.
@@ -61,6 +63,7 @@ CSV_COLUMNS = (
     "normal_tolerance_mm",
     "calibration_method",
     "calibration_id",
+    "U95_mm",
 )
 
 _NUMBER = (int, float)
@@ -119,6 +122,7 @@ def _feature_cells(f: Mapping[str, Any], where: str) -> list[str]:
         _cell(normal_tol),
         _cell(calibration.get("method")),
         _cell(calibration.get("id")),
+        _cell(field(f, "U95_mm", _OPT_NUMBER, where) if "U95_mm" in f else None),
     ]
 
 

@@ -24,6 +24,9 @@ was NOT_MEASURED has no number: its `K0001/i` line is left out, `K0002/i` is 255
 "placeholder: value is not shown", the code for a value that does not exist; 129 "invalid"
 is for a value that exists but must not be used) and `K0009/i` (value text) holds the reason.
 
+A measured value with an expanded uncertainty (`U95_mm`: 3D for holes, along the normal for
+surface points) carries it in its value text: `K0009/i U95_mm=0.0123`.
+
 All results in one file must have the same features (one body type per DFQ file).
 """
 
@@ -135,6 +138,8 @@ def _values(result: Mapping[str, Any], chars: list[Characteristic]) -> list[str]
             lines += [f"K0002/{n} {PLACEHOLDER}", f"K0009/{n} {_text(reason)}"]
         else:
             lines += [f"K0001/{n} {_num(value)}", f"K0002/{n} {VALID}"]
+            if isinstance(f.get("U95_mm"), int | float):
+                lines.append(f"K0009/{n} U95_mm={_num(float(f['U95_mm']))}")
         lines += [f"K0004/{n} {when}", f"K0014/{n} {body}"]
     return lines
 

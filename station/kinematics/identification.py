@@ -316,12 +316,20 @@ class IdentificationReport:
 
 @dataclass(frozen=True)
 class IdentificationResult:
-    """The identified model (a RobotModel like any other), base, SMR offset and the report."""
+    """The identified model (a RobotModel like any other), base, SMR offset and the report.
+
+    `covariance` is that of the estimated parameters `parameters` (layout names; internal units:
+    rad, mm, µrad per N·m), (JᵀJ)⁻¹ scaled by the residual's σ̂² = Σr² / (3N − p);
+    `sigma_fit_mm` that σ̂ (per coordinate). See `point_jacobian`.
+    """
 
     model: RobotModel
     H_t_b: np.ndarray
     p_f_smr_mm: np.ndarray
     report: IdentificationReport
+    covariance: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)), repr=False)
+    parameters: tuple[str, ...] = ()
+    sigma_fit_mm: float = 0.0
 
 
 def predict_smr_points(
@@ -530,4 +538,34 @@ def identify(
         H_t_b=H_t_b,
         p_f_smr_mm=x[6:9].copy(),
     )
-    return IdentificationResult(identified, H_t_b, x[6:9].copy(), report)
+    return IdentificationResult(
+        identified,
+        H_t_b,
+        x[6:9].copy(),
+        report,
+        cov,
+        tuple(layout.names[i] for i in free),
+        float(np.sqrt(sigma2)),
+    )
+
+
+def point_jacobian(
+    model: RobotModel,
+    H_0: np.ndarray,
+    Q_rad: np.ndarray,
+    p_f_mm: np.ndarray,
+    names: tuple[str, ...],
+) -> np.ndarray:
+    """d p / d x (N, 3, len(names)) of the point p_f_mm on the flange, p = H_0 · FK(q) · p_f,
+    for the named identification parameters at `model` (deltas about it; the base ones right
+    perturbations of H_0); frame of H_0's parent, mm per internal unit."""
+    layout = _Layout.of(model)
+    index = {n: i for i, n in enumerate(layout.names)}
+    unknown = [n for n in names if n not in index]
+    if unknown:
+        raise ValueError(f"parameters: {unknown} are not parameters of {model.name}")
+    x = np.zeros(len(layout.names))
+    x[6:9] = np.asarray(p_f_mm, dtype=float)
+    Q = check_joint_batch(model, Q_rad)
+    J = _chain(model, np.asarray(H_0, dtype=float), x, Q, True)[1]
+    return J[:, :, [index[n] for n in names]]

@@ -74,6 +74,9 @@ class RobotSection(StrictModel):
 
     name: str = Field(min_length=1)
     description: str = ""
+    repeatability_mm: Number | None = Field(
+        default=None, gt=0.0, description="ISO 9283 pose repeatability RP (datasheet), mm"
+    )
 
 
 class RobotModelConfig(StrictModel):
@@ -112,7 +115,8 @@ def robot_config_to_toml(config: RobotModelConfig, header: str = "") -> str:
     """TOML text of a robot model; `header` lines become leading comments."""
     lines = [f"# {line}" if line else "#" for line in header.splitlines()]
     lines += [f"schema_version = {config.schema_version}", "", "[robot]"]
-    lines += [f"{k} = {toml_value(v)}" for k, v in config.robot.model_dump().items()]
+    robot = config.robot.model_dump(exclude_none=True)
+    lines += [f"{k} = {toml_value(v)}" for k, v in robot.items()]
     for joint in config.joints:
         lines += ["", "[[joints]]"]
         lines += [f"{k} = {toml_value(v)}" for k, v in joint.model_dump().items()]

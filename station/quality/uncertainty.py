@@ -43,13 +43,17 @@ class MultivariateGaussian:
     cov: Sequence[Sequence[float]]
 
     def draw(self, rng: np.random.Generator, m: int) -> np.ndarray:
+        return self.from_standard(rng.standard_normal((m, len(self.mean))))
+
+    def from_standard(self, z: np.ndarray) -> np.ndarray:
+        """Draws from standard-normal draws z (M, k): mean + A z with A Aᵀ = cov."""
         mean, cov = np.asarray(self.mean, float), np.asarray(self.cov, float)
         # eigh, not cholesky: a calibration covariance may be only positive semi-definite
         w, v = np.linalg.eigh(cov)
         if w.min() < -1e-12 * max(1.0, w.max()):
             raise UncertaintyError(f"cov: not positive semi-definite (eigenvalue {w.min():.3g})")
         a = v * np.sqrt(np.clip(w, 0.0, None))
-        return mean + rng.standard_normal((m, len(mean))) @ a.T
+        return mean + np.asarray(z, float) @ a.T
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,108 @@
+"""Coverage of the per-feature U95 on the simulated station: the actual error inside U95?
+
+Run: .venv/bin/python -m bench.bench_uncertainty [--bodies 3] [--methods posture,kinematic_compensated]
+     [--world config/sim/world.toml] [--json PATH]
+
+Per method (1 = "posture", 2c = "kinematic_compensated"): every robot calibrated through the
+real drivers (bench/harness.py), then `--bodies` bodies measured by the daemon's cycle, which
+publishes `U95_mm` with every measured feature (station/quality/feature_uncertainty.py). The
+actual error is read from the world's truth (the station never reads it): 3D for holes, along
+the true normal for surface points, as U95 is stated. Keys per method m (method1, method2c):
+`m_coverage` (fraction of measured features with |error| ≤ U95; goal 0.93-0.97),
+`m_coverage_holes` / `m_coverage_surface`, `m_features` (count), `m_U95_median_mm`,
+`m_error_median_mm`, `m_scale_for_95` (the factor U95 would need for 95 % coverage: the 95 %
+quantile of error / U95; 1 when the budget is right), `m_u_calibration_robot_median_mm`,
+`m_u_sensor_median_mm`, `m_uncertainty_ms_median` / `_max` (the cycle's time per posture
+for U, the first body included: it computes the per-posture part) and
+`m_uncertainty_ms_median_later` (bodies after the first).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+from pathlib import Path
+
+import numpy as np
+
+from bench.common import parser, report
+from bench.harness import ROOT, BenchStation, feature_errors
+from station.quality.uncertainty import coverage
+
+KEYS = {"posture": "method1", "kinematic_compensated": "method2c"}
+
+
+async def run_method(method: str, bodies: int, world: Path) -> dict[str, float]:
+    key = KEYS[method]
+    async with BenchStation(time_scale=0.001, bodies=bodies, world=world) as st:
+        robots = [r.name for r in st.config.robots]
+        await st.calibrate(method, robots)
+        setups = st.setups()  # one setup per robot for every body: its cache is the daemon's
+        st.setups = lambda robots=None: setups  # type: ignore[method-assign]
+        errors, U, kinds, u_cal, u_sen, ms, ms_later = [], [], [], [], [], [], []
+        for cycle in range(1, bodies + 1):
+            result, truth = await st.measure(cycle)
+            errs = feature_errors(result, truth)
+            for f in result["features"]:
+                if f["id"] not in errs or f.get("U95_mm") is None:
+                    continue
+                errors.append(errs[f["id"]])
+                U.append(f["U95_mm"])
+                kinds.append(f["kind"])
+                u_cal.append(f["uncertainty"]["u_calibration_robot_mm"])
+                u_sen.append(f["uncertainty"]["u_sensor_mm"])
+                ms.append(f["timing_ms"]["uncertainty"])
+                if cycle > 1:
+                    ms_later.append(f["timing_ms"]["uncertainty"])
+        e, u, k = np.array(errors), np.array(U), np.array(kinds)
+        hole = k == "hole"
+        out = {
+            f"{key}_coverage": coverage(e, u),
+            f"{key}_coverage_holes": coverage(e[hole], u[hole]) if hole.any() else float("nan"),
+            f"{key}_coverage_surface": coverage(e[~hole], u[~hole])
+            if (~hole).any()
+            else float("nan"),
+            f"{key}_features": float(len(e)),
+            f"{key}_U95_median_mm": float(np.median(u)),
+            f"{key}_error_median_mm": float(np.median(e)),
+            f"{key}_error_max_mm": float(np.max(e)),
+            f"{key}_scale_for_95": float(np.quantile(e / u, 0.95)),
+            f"{key}_u_calibration_robot_median_mm": float(np.median(u_cal)),
+            f"{key}_u_sensor_median_mm": float(np.median(u_sen)),
+            f"{key}_uncertainty_ms_median": float(np.median(ms)),
+            f"{key}_uncertainty_ms_max": float(np.max(ms)),
+        }
+        if ms_later:
+            out[f"{key}_uncertainty_ms_median_later"] = float(np.median(ms_later))
+        return out
+
+
+async def run(bodies: int, methods: list[str], world: Path) -> dict[str, float]:
+    out: dict[str, float] = {"bodies": float(bodies)}
+    for method in methods:
+        out |= await run_method(method, bodies, world)
+    return out
+
+
+def main() -> None:
+    p = parser(__doc__)
+    p.add_argument("--bodies", type=int, default=3)
+    p.add_argument("--methods", default="posture,kinematic_compensated")
+    p.add_argument("--world", type=Path, default=ROOT / "config/sim/world.toml", help="world file")
+    args = p.parse_args()
+    methods = [m.strip() for m in args.methods.split(",") if m.strip()]
+    unknown = [m for m in methods if m not in KEYS]
+    if unknown:
+        p.error(f"--methods: {unknown} not among {list(KEYS)}")
+    logging.basicConfig(level=logging.WARNING)
+    logging.getLogger("can.interfaces.socketcand").setLevel(logging.ERROR)
+    logging.getLogger("drivers.base").setLevel(logging.ERROR)
+    report(
+        "bench_uncertainty (simulated station, real drivers)",
+        asyncio.run(run(args.bodies, methods, args.world)),
+        args.json,
+    )
+
+
+if __name__ == "__main__":
+    main()
