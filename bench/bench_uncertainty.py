@@ -1,7 +1,7 @@
 """Coverage of the per-feature U95 on the simulated station: the actual error inside U95?
 
-Run: .venv/bin/python -m bench.bench_uncertainty [--bodies 3] [--methods posture,kinematic_compensated]
-     [--world config/sim/world.toml] [--json PATH]
+Run: .venv/bin/python -m bench.bench_uncertainty [--bodies 3] [--world config/sim/world.toml]
+     [--methods posture,kinematic_compensated] [--json PATH]
 
 Per method (1 = "posture", 2c = "kinematic_compensated"): every robot calibrated through the
 real drivers (bench/harness.py), then `--bodies` bodies measured by the daemon's cycle, which
