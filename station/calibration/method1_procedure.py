@@ -11,6 +11,7 @@ Result: H_w_s(j) per posture.
 
 from __future__ import annotations
 
+import asyncio
 from typing import Any
 
 import numpy as np
@@ -173,5 +174,6 @@ async def calibrate_method1(
         "workload": dict(ins.counts),
         "events": proc.events,
     }
-    record["covariance"] = jsonable(method1_covariances(record, cell))
+    # a few seconds of fits (the key frames' Monte Carlo): off the event loop
+    record["covariance"] = jsonable(await asyncio.to_thread(method1_covariances, record, cell))
     return record

@@ -228,3 +228,59 @@ def test_gravity_compliance_of_the_loaded_joints_is_identified(nominal: RobotMod
     np.testing.assert_allclose(
         np.stack([kin.fk(q) for q in Qh[:5]]), fk_batch(result.model, Qh[:5]), atol=1e-9
     )
+
+
+def test_parameter_covariance_predicts_the_holdout_error(nominal: RobotModel) -> None:
+    """The residual-scaled covariance through `point_jacobian` predicts the identified model's
+    own error at poses it was not fitted to (the holdout against the noiseless truth)."""
+    from station.kinematics.identification import point_jacobian
+
+    truth = with_dh_errors(nominal, seed=13)
+    Q, Qh = poses(nominal, 60, 9), poses(nominal, 200, 10)
+    result = identify(nominal, Q, measure(truth, Q, 0.02, 11))
+    assert result.sigma_fit_mm == pytest.approx(0.02, rel=0.25)
+    assert result.covariance.shape == (len(result.parameters),) * 2
+    err = predict_smr_points(result.model, result.H_t_b, result.p_f_smr_mm, Qh) - measure(
+        truth, Qh, 0.0, 0
+    )
+    names = tuple(n for n in result.parameters if not n.startswith("smr."))
+    keep = [i for i, n in enumerate(result.parameters) if not n.startswith("smr.")]
+    J = point_jacobian(result.model, result.H_t_b, Qh, result.p_f_smr_mm, names)
+    # the SMR offset is estimated too: add its columns (the flange frame carries them)
+    J_smr = fk_batch(result.model, Qh)[:, :3, :3]
+    J_smr = result.H_t_b[:3, :3] @ J_smr
+    smr = [i for i, n in enumerate(result.parameters) if n.startswith("smr.")]
+    Jall = np.concatenate([J, J_smr], axis=2)
+    cov = result.covariance[np.ix_(keep + smr, keep + smr)]
+    predicted = np.einsum("nij,jk,nik->n", Jall, cov, Jall)  # trace of each 3×3
+    observed = np.sum(err**2, axis=1)
+    assert 0.5 < observed.mean() / predicted.mean() < 2.0
+
+
+def test_point_jacobian_matches_finite_differences(nominal: RobotModel) -> None:
+    from station.kinematics.identification import point_jacobian
+
+    Q = poses(nominal, 3, 12)
+    p_f = np.array([10.0, 20.0, 250.0])
+    J = point_jacobian(nominal, H_T_B_TRUE, Q, p_f, ("U.a_mm", "B.alpha_deg", "base.tx_mm"))
+
+    def points(model: RobotModel, H: np.ndarray) -> np.ndarray:
+        return predict_smr_points(model, H, p_f, Q)
+
+    h = 1e-6
+    da = (
+        points(nominal.replace(a_mm=nominal.a_mm + h * np.eye(6)[2]), H_T_B_TRUE)
+        - points(nominal, H_T_B_TRUE)
+    ) / h
+    dal = (
+        points(nominal.replace(alpha_rad=nominal.alpha_rad + h * np.eye(6)[4]), H_T_B_TRUE)
+        - points(nominal, H_T_B_TRUE)
+    ) / h
+    H = H_T_B_TRUE.copy()
+    H[:3, 3] += h * H[:3, 0]
+    dtx = (points(nominal, H) - points(nominal, H_T_B_TRUE)) / h
+    assert np.allclose(J[:, :, 0], da, atol=1e-4)
+    assert np.allclose(J[:, :, 1], dal, atol=1e-2)
+    assert np.allclose(J[:, :, 2], dtx, atol=1e-4)
+    with pytest.raises(ValueError, match="not parameters"):
+        point_jacobian(nominal, H_T_B_TRUE, Q, p_f, ("nope",))
