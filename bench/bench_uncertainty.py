@@ -14,19 +14,25 @@ the true normal for surface points, as U95 is stated. Keys per method m (method1
 quantile of error / U95; 1 when the budget is right), `m_u_calibration_robot_median_mm`,
 `m_u_sensor_median_mm`, `m_uncertainty_ms_median` / `_max` (the cycle's time per posture
 for U, the first body included: it computes the per-posture part) and
-`m_uncertainty_ms_median_later` (bodies after the first).
+`m_uncertainty_ms_median_later` (bodies after the first): wall time on the loop, which waits
+for the GIL while the vision threads run; `m_uncertainty_cpu_ms_per_feature_first` / `_later`:
+CPU per feature measured apart after the last body (a fresh per-robot object, then again with
+its per-posture part cached).
 """
 
 from __future__ import annotations
 
 import asyncio
 import logging
+import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 from bench.common import parser, report
 from bench.harness import ROOT, BenchStation, feature_errors
+from station.quality.feature_uncertainty import ChainUncertainty
 from station.quality.uncertainty import coverage
 
 KEYS = {"posture": "method1", "kinematic_compensated": "method2c"}
@@ -54,6 +60,7 @@ async def run_method(method: str, bodies: int, world: Path) -> dict[str, float]:
                 ms.append(f["timing_ms"]["uncertainty"])
                 if cycle > 1:
                     ms_later.append(f["timing_ms"]["uncertainty"])
+        cpu_first, cpu_later = cpu_per_feature(st, setups, result)
         e, u, k = np.array(errors), np.array(U), np.array(kinds)
         hole = k == "hole"
         out = {
@@ -71,10 +78,34 @@ async def run_method(method: str, bodies: int, world: Path) -> dict[str, float]:
             f"{key}_u_sensor_median_mm": float(np.median(u_sen)),
             f"{key}_uncertainty_ms_median": float(np.median(ms)),
             f"{key}_uncertainty_ms_max": float(np.max(ms)),
+            f"{key}_uncertainty_cpu_ms_per_feature_first": cpu_first,
+            f"{key}_uncertainty_cpu_ms_per_feature_later": cpu_later,
         }
         if ms_later:
             out[f"{key}_uncertainty_ms_median_later"] = float(np.median(ms_later))
         return out
+
+
+def cpu_per_feature(
+    st: BenchStation, setups: dict[str, Any], result: dict[str, Any]
+) -> tuple[float, float]:
+    """CPU ms per feature of U, off the cycle (nothing else running): a fresh ChainUncertainty
+    per robot (its per-posture part computed: the first body) and the same again (cached)."""
+    fresh = {
+        name: ChainUncertainty(name, st.calibrations.active(name).record, u.repeatability_mm)
+        for name, s in setups.items()
+        if (u := s.uncertainty) is not None
+    }
+    measured = [f for f in result["features"] if f.get("U95_mm") is not None]
+    out = []
+    for _ in range(2):
+        t0 = time.process_time()
+        for f in measured:
+            feature = st.features.by_id[f["id"]]
+            H_w_s = setups[f["robot"]].poses(feature.posture, np.radians(f["joints_deg"]))
+            fresh[f["robot"]].feature(feature, H_w_s, np.radians(f["joints_deg"]), f)
+        out.append(1e3 * (time.process_time() - t0) / max(len(measured), 1))
+    return out[0], out[1]
 
 
 async def run(bodies: int, methods: list[str], world: Path) -> dict[str, float]:

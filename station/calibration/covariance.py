@@ -15,7 +15,8 @@ Method 1 (`method1_covariances`): per measuring posture j the covariance of
 H_w_s(j) = H_w_t · H_t_g(j) · H_g_s from the fiducial registration, the posture's nest
 registration (σ pooled over the robot's postures), and H_g_s = inv(H_a_g) · H_a_k_target ·
 inv(H_a_k_sensor) · H_a_s: the sphere-plate registration (σ pooled over the record's robots),
-the arm's nest registration (the plate's σ: both are arm sphere centres) and the two key
+the arm's nest registration (σ of each probed centre from its sphere fit,
+`sphere_centre_sigma`) and the two key
 frames by Monte Carlo over their probe points (the record's events), each point moved by the
 RMS of its own surface fit. `COVARIANCE_SCHEMA` versions the stored block; a record without
 it still loads (the uncertainty then says it lacks the calibration term).
@@ -157,6 +158,33 @@ def _key_covariance(record: Mapping[str, Any], robot: str, owner: str, seed: int
     return key_frame_covariance(runs, radius, sigma, KEY_DRAWS, seed)
 
 
+def sphere_centre_sigma(points_mm: np.ndarray, centre_mm: np.ndarray, rms_mm: float) -> float:
+    """σ per coordinate (mm) of a probed sphere's centre: the fit's covariance
+    rms² (Σ n_i n_iᵀ)⁻¹ with n_i the unit normals at the probe points, as √(trace / 3)."""
+    d = np.asarray(points_mm, float) - np.asarray(centre_mm, float)
+    n = d / np.linalg.norm(d, axis=1, keepdims=True)
+    try:
+        cov = rms_mm**2 * np.linalg.inv(n.T @ n)
+    except np.linalg.LinAlgError:
+        raise CalibrationError("sphere centre sigma: the probe points span no sphere") from None
+    return float(np.sqrt(np.trace(cov) / 3.0))
+
+
+def _arm_nest_sigma(record: Mapping[str, Any], robot: str) -> float:
+    """Pooled σ of the arm's nest centres (SMRs seated in the target's nests) of `robot`."""
+    step = f"{robot}.target_arm."
+    points = {e["step"]: np.array(e["points_mm"]) for e in _events(record, "arm", step)}
+    fits = {e["step"]: e for e in _events(record, "result", step)}
+    variances = [
+        sphere_centre_sigma(points[s], np.array(f["centre_mm"]), float(f["rms_mm"])) ** 2
+        for s, f in fits.items()
+        if s in points
+    ]
+    if len(variances) < 3:
+        raise CalibrationError(f"{step[:-1]}: the record's events lack the probed nests")
+    return float(np.sqrt(np.mean(variances)))
+
+
 def _matrix(cov: np.ndarray) -> list[list[float]]:
     sym = 0.5 * (cov + cov.T)
     return sym.tolist()
@@ -198,7 +226,8 @@ def method1_covariances(record: Mapping[str, Any], cell: CellData) -> dict[str, 
         centres_s = sensed[-1]["centres_s_mm"]
         P_s = np.array([centres_s[n] for n in sorted(centres_s)])
         cov_a_s = registration_covariance(P_s, sigma_plate)
-        cov_a_g = registration_covariance(np.array(list(nests_g.values())), sigma_plate)
+        sigma_arm_nests = _arm_nest_sigma(record, robot)
+        cov_a_g = registration_covariance(np.array(list(nests_g.values())), sigma_arm_nests)
         cov_k_s = _key_covariance(record, robot, "sensor", seed=2 * k)
         cov_k_t = _key_covariance(record, robot, "target", seed=2 * k + 1)
         H_a_g, H_a_s = np.array(r["H_a_g"]), np.array(r["H_a_s"])
@@ -223,7 +252,11 @@ def method1_covariances(record: Mapping[str, Any], cell: CellData) -> dict[str, 
                 [H_w_t, np.array(p["H_t_g"]), H_g_s], [cov_w_t, cov_t_g, cov_g_s]
             )
             per_posture[name] = _matrix(cov)
-        out["robots"][robot] = {"sigma_nests_mm": sigma_nests, "postures": per_posture}
+        out["robots"][robot] = {
+            "sigma_nests_mm": sigma_nests,
+            "sigma_arm_nests_mm": sigma_arm_nests,
+            "postures": per_posture,
+        }
     return out
 
 

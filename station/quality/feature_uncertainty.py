@@ -22,7 +22,8 @@ calibration covariance, until sensor models carry one). The calibration and robo
 computed once per posture and calibration (`posture_cov`, cached); per feature only the
 sensor term is added and U95 taken by Monte Carlo over `TRIALS` fixed standard-normal draws:
 the 95 % quantile of |e| for holes (3D), the shortest 95 % interval's half-width of e · n for
-surface points (along the normal).
+surface points (along the normal; e · n is σ_n times a unit normal, so its interval is that of
+the draws' first column scaled, computed once).
 """
 
 from __future__ import annotations
@@ -53,11 +54,14 @@ class ChainUncertainty:
         self, robot: str, record: Mapping[str, Any], repeatability_mm: float | None, seed: int = 0
     ) -> None:
         self.robot = robot
+        self.repeatability_mm = repeatability_mm
         self.method = str(record.get("method"))
         self.lacks: list[str] = [SENSOR_CALIBRATION]
         rng = np.random.default_rng(seed)
         self._z = rng.standard_normal((TRIALS, 3))
         self._xi_z = rng.standard_normal((TRIALS, 6))
+        lo, hi = shortest_interval(self._z[:, 0])
+        self._u95_standard = (hi - lo) / 2  # of the unit normal, from the same draws
         self._cache: dict[int, np.ndarray] = {}
         self._pose_cov: dict[str, np.ndarray] = {}
         self._cal: Method2Calibration | None = None
@@ -158,12 +162,13 @@ class ChainUncertainty:
 
     def expanded(self, feature: Feature, C: np.ndarray) -> float:
         """U95 (mm) of a zero-mean normal error with covariance C (W), by Monte Carlo."""
-        w, v = np.linalg.eigh(_sym(C))
-        E = self._z @ (v * np.sqrt(np.clip(w, 0.0, None))).T
         if feature.kind == "hole":
+            w, v = np.linalg.eigh(_sym(C))
+            E = self._z @ (v * np.sqrt(np.clip(w, 0.0, None))).T
             return float(np.quantile(np.linalg.norm(E, axis=1), 0.95))
-        lo, hi = shortest_interval(E @ np.asarray(feature.normal, float))
-        return (hi - lo) / 2
+        # e · n of a normal e is σ_n times a unit normal: the same draws, scaled
+        n = np.asarray(feature.normal, float)
+        return float(np.sqrt(max(n @ C @ n, 0.0)) * self._u95_standard)
 
 
 def _along(feature: Feature, C: np.ndarray) -> float:
