@@ -103,13 +103,13 @@ DFQ_GOLDEN = (
 CSV_GOLDEN = (
     ",".join(CSV_COLUMNS) + "\r\n"
     "sim1-000012-WSM1,sim1,12,WSM1,2026-12-13T04:00:00.000Z,2026-12-13T04:00:41.000Z,NOK,"
-    "7,F007,hole,r2,7,OK,,10.1,19.9,30.0,10.0,20.0,30.0,0.1,-0.1,0.0,0.0,8.0,0.5,0.4,posture,3\r\n"
+    "7,F007,hole,r2,7,OK,,10.1,19.9,30.0,10.0,20.0,30.0,0.1,-0.1,0.0,0.0,8.0,0.5,0.4,posture,3,\r\n"
     "sim1-000012-WSM1,sim1,12,WSM1,2026-12-13T04:00:00.000Z,2026-12-13T04:00:41.000Z,NOK,"
-    "8,F008,surface,r2,8,OK,,1.0,2.0,3.2,1.0,2.0,3.0,0.0,0.0,0.2,0.2,,0.5,0.4,posture,3\r\n"
+    "8,F008,surface,r2,8,OK,,1.0,2.0,3.2,1.0,2.0,3.0,0.0,0.0,0.2,0.2,,0.5,0.4,posture,3,\r\n"
     "sim1-000013-WSM2,sim1,13,WSM2,2026-12-13T04:00:00.000Z,2026-12-13T04:05:10.250Z,NOK,"
-    "7,F007,hole,r2,7,NOK,,10.6,20.0,30.1,10.0,20.0,30.0,0.6,0.0,0.1,0.55,8.0,0.5,0.4,posture,3\r\n"
+    "7,F007,hole,r2,7,NOK,,10.6,20.0,30.1,10.0,20.0,30.0,0.6,0.0,0.1,0.55,8.0,0.5,0.4,posture,3,\r\n"
     "sim1-000013-WSM2,sim1,13,WSM2,2026-12-13T04:00:00.000Z,2026-12-13T04:05:10.250Z,NOK,"
-    "8,F008,surface,r2,8,NOT_MEASURED,beam broken,,,,1.0,2.0,3.0,,,,,,0.5,0.4,posture,3\r\n"
+    "8,F008,surface,r2,8,NOT_MEASURED,beam broken,,,,1.0,2.0,3.0,,,,,,0.5,0.4,posture,3,\r\n"
 )
 
 
@@ -119,6 +119,20 @@ def test_dfq_golden():
 
 def test_csv_golden():
     assert to_csv([NEWER, OLDER]) == CSV_GOLDEN
+
+
+def test_u95_in_csv_and_dfq():
+    r = copy.deepcopy(OLDER)
+    r["features"][0]["U95_mm"] = 0.1234
+    r["features"][1]["U95_mm"] = None
+    rows = to_csv([r]).split("\r\n")
+    assert CSV_COLUMNS[-1] == "U95_mm"
+    assert rows[1].endswith(",posture,3,0.1234")
+    assert rows[2].endswith(",posture,3,")
+    dfq = to_dfq([r], part_number="BIW-1")
+    for i in (1, 2, 3, 4):  # the hole's four characteristics carry it, the surface point not
+        assert f"K0002/{i} 0\r\nK0009/{i} U95_mm=0.1234\r\n" in dfq
+    assert "K0009/5" not in dfq
 
 
 def test_json_is_oldest_first_and_unchanged():
