@@ -141,6 +141,15 @@ class PostureTiming(_Open):
     uncertainty: float | None = None  # U95 of the feature (issue 17)
 
 
+class FeatureUncertainty(_Open):
+    """The terms of a feature's U95 (issue 17; docs/quality.md "Uncertainty"), mm."""
+
+    along: Literal["3D", "normal"]
+    u_calibration_robot_mm: float
+    u_sensor_mm: float
+    lacks: list[str]
+
+
 class FeatureResult(_Open):
     """One feature of a cycle result; positions and deviations in W, mm."""
 
@@ -165,7 +174,7 @@ class FeatureResult(_Open):
     # issue 17: expanded uncertainty (95 %), mm: 3D for holes, along the normal for surface
     # points; `uncertainty` its terms and what it lacks (docs/quality.md "Uncertainty")
     U95_mm: float | None = None
-    uncertainty: dict[str, Any] | None = None
+    uncertainty: FeatureUncertainty | None = None
 
 
 class CycleResult(_Open):

@@ -87,8 +87,12 @@ async def _measure_posture(
             H_w_s = setup.poses(feature.posture, joints.q_rad)
             result = await _vision(pool, setup, frame, feature, H_w_s)
             t4 = time.perf_counter()
-            if setup.uncertainty is not None:  # U95 (issue 17, station/quality)
-                result.update(setup.uncertainty.feature(feature, H_w_s, joints.q_rad, result))
+            if setup.uncertainty is not None:  # U95 (issue 17, station/quality), off the loop
+                result.update(
+                    await asyncio.to_thread(
+                        setup.uncertainty.feature, feature, H_w_s, joints.q_rad, result
+                    )
+                )
             result["joints_deg"] = joints.q_deg.tolist()
             # move: the robot's motion and settling; capture: the camera's exposure and
             # transfer; joints + vision: the station's own work on this posture
