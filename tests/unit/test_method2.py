@@ -86,7 +86,8 @@ def test_round_trip_through_json_keeps_an_identified_model(nominal: RobotModel) 
     assert back.model_kind == "identified"
     assert back.info == {"campaign_poses": 60}
     assert np.allclose(back.model.beta_rad, identified.beta_rad)
-    assert back.covariance is None and "covariance" not in cal.to_dict()  # an old record
+    assert back.covariance is None  # an old record
+    assert "covariance" not in cal.to_dict()
     block = {"schema": 1, "parameters": ["U.a_mm"], "matrix": [[1e-4]], "model_error_mm": 0.02}
     with_cov = Method2Calibration(**{**cal.__dict__, "covariance": block})
     assert Method2Calibration.from_dict(json.loads(json.dumps(with_cov.to_dict()))).covariance == (
