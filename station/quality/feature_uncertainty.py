@@ -80,6 +80,7 @@ class ChainUncertainty:
             self._cal = Method2Calibration.from_dict(record["robots"][robot]["calibration"])
             # scipy.optimize comes with it (~0.3 s): here, once per calibration, not in a cycle
             import station.kinematics.identification  # noqa: F401
+
             if self._cal.covariance is None or self.method != "kinematic_compensated":
                 self.lacks.append("calibration")
             self._robot_var = 0.0 if self.method == "kinematic_compensated" else rp_var
