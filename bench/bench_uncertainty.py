@@ -1,23 +1,27 @@
 """Coverage of the per-feature U95 on the simulated station: the actual error inside U95?
 
-Run: .venv/bin/python -m bench.bench_uncertainty [--bodies 3] [--world config/sim/world.toml]
-     [--methods posture,kinematic_compensated] [--json PATH]
+Run: .venv/bin/python -m bench.bench_uncertainty [--bodies 3] [--calibrations 1]
+     [--world config/sim/world.toml] [--methods posture,kinematic_compensated] [--json PATH]
 
-Per method (1 = "posture", 2c = "kinematic_compensated"): every robot calibrated through the
-real drivers (bench/harness.py), then `--bodies` bodies measured by the daemon's cycle, which
-publishes `U95_mm` with every measured feature (station/quality/feature_uncertainty.py). The
-actual error is read from the world's truth (the station never reads it): 3D for holes, along
-the true normal for surface points, as U95 is stated. Keys per method m (method1, method2c):
-`m_coverage` (fraction of measured features with |error| ≤ U95; goal 0.93-0.97),
-`m_coverage_holes` / `m_coverage_surface`, `m_features` (count), `m_U95_median_mm`,
-`m_error_median_mm`, `m_scale_for_95` (the factor U95 would need for 95 % coverage: the 95 %
-quantile of error / U95; 1 when the budget is right), `m_u_calibration_robot_median_mm`,
-`m_u_sensor_median_mm`, `m_uncertainty_ms_median` / `_max` (the cycle's time per posture
-for U, the first body included: it computes the per-posture part) and
-`m_uncertainty_ms_median_later` (bodies after the first): wall time on the loop, which waits
-for the GIL while the vision threads run; `m_uncertainty_cpu_ms_per_feature_first` / `_later`:
-CPU per feature measured apart after the last body (a fresh per-robot object, then again with
-its per-posture part cached).
+Per method (1 = "posture", 2c = "kinematic_compensated"), `--calibrations` times: every robot
+calibrated through the real drivers (bench/harness.py), then `--bodies` bodies measured by the
+daemon's cycle, which publishes `U95_mm` with every measured feature
+(station/quality/feature_uncertainty.py). The actual error is read from the world's truth (the
+station never reads it): 3D for holes, along the true normal for surface points, as U95 is
+stated. Keys per method m (method1, method2c):
+
+- `m_coverage`: fraction of measured features with |error| ≤ U95 (goal 0.93-0.97);
+  `m_coverage_holes`, `m_coverage_surface`; `m_coverage_min_over_calibrations` / `_max_`: the
+  spread between calibrations (a calibration's error is shared by all features of a robot, so
+  one calibration gives few independent draws of it); `m_features` (count);
+- `m_U95_median_mm`, `m_error_median_mm`, `m_error_max_mm`; `m_scale_for_95`: the factor U95
+  would need for 95 % coverage (the 95 % quantile of error / U95; 1 when the budget is right);
+  `m_u_calibration_robot_median_mm`, `m_u_sensor_median_mm`;
+- `m_uncertainty_ms_median` / `_max`: wall time of U per posture in the cycle (a worker thread
+  that waits for the GIL while the vision threads run), the first body included (it computes
+  the per-posture part); `m_uncertainty_ms_median_later`: bodies after the first;
+  `m_uncertainty_cpu_ms_per_feature_first` / `_later`: CPU per feature, measured apart after
+  the last body (a fresh per-robot object, then again with its per-posture part cached).
 """
 
 from __future__ import annotations
@@ -38,28 +42,36 @@ from station.quality.uncertainty import coverage
 KEYS = {"posture": "method1", "kinematic_compensated": "method2c"}
 
 
-async def run_method(method: str, bodies: int, world: Path) -> dict[str, float]:
+async def run_method(method: str, bodies: int, calibrations: int, world: Path) -> dict[str, float]:
     key = KEYS[method]
-    async with BenchStation(time_scale=0.001, bodies=bodies, world=world) as st:
+    async with BenchStation(time_scale=0.001, bodies=bodies * calibrations, world=world) as st:
         robots = [r.name for r in st.config.robots]
-        await st.calibrate(method, robots)
-        setups = st.setups()  # one setup per robot for every body: its cache is the daemon's
-        st.setups = lambda robots=None: setups  # type: ignore[method-assign]
-        errors, U, kinds, u_cal, u_sen, ms, ms_later = [], [], [], [], [], [], []
-        for cycle in range(1, bodies + 1):
-            result, truth = await st.measure(cycle)
-            errs = feature_errors(result, truth)
-            for f in result["features"]:
-                if f["id"] not in errs or f.get("U95_mm") is None:
-                    continue
-                errors.append(errs[f["id"]])
-                U.append(f["U95_mm"])
-                kinds.append(f["kind"])
-                u_cal.append(f["uncertainty"]["u_calibration_robot_mm"])
-                u_sen.append(f["uncertainty"]["u_sensor_mm"])
-                ms.append(f["timing_ms"]["uncertainty"])
-                if cycle > 1:
-                    ms_later.append(f["timing_ms"]["uncertainty"])
+        errors, U, kinds, u_cal, u_sen, ms, ms_later, per_cal = [], [], [], [], [], [], [], []
+        cycle = 0
+        for _ in range(calibrations):
+            await st.calibrate(method, robots)  # fresh instrument and robot noise each time
+            setups = st.setups()  # one setup per robot for all its bodies, as the daemon's
+            st.setups = lambda robots=None, s=setups: s  # type: ignore[method-assign]
+            e_cal, u_cal_run = [], []
+            for body in range(bodies):
+                cycle += 1
+                result, truth = await st.measure(cycle)
+                errs = feature_errors(result, truth)
+                for f in result["features"]:
+                    if f["id"] not in errs or f.get("U95_mm") is None:
+                        continue
+                    e_cal.append(errs[f["id"]])
+                    u_cal_run.append(f["U95_mm"])
+                    kinds.append(f["kind"])
+                    u_cal.append(f["uncertainty"]["u_calibration_robot_mm"])
+                    u_sen.append(f["uncertainty"]["u_sensor_mm"])
+                    ms.append(f["timing_ms"]["uncertainty"])
+                    if body > 0:
+                        ms_later.append(f["timing_ms"]["uncertainty"])
+            errors += e_cal
+            U += u_cal_run
+            per_cal.append(coverage(e_cal, u_cal_run))
+            del st.setups  # back to the harness's own
         cpu_first, cpu_later = cpu_per_feature(st, setups, result)
         e, u, k = np.array(errors), np.array(U), np.array(kinds)
         hole = k == "hole"
@@ -69,6 +81,8 @@ async def run_method(method: str, bodies: int, world: Path) -> dict[str, float]:
             f"{key}_coverage_surface": coverage(e[~hole], u[~hole])
             if (~hole).any()
             else float("nan"),
+            f"{key}_coverage_min_over_calibrations": min(per_cal),
+            f"{key}_coverage_max_over_calibrations": max(per_cal),
             f"{key}_features": float(len(e)),
             f"{key}_U95_median_mm": float(np.median(u)),
             f"{key}_error_median_mm": float(np.median(e)),
@@ -108,16 +122,17 @@ def cpu_per_feature(
     return out[0], out[1]
 
 
-async def run(bodies: int, methods: list[str], world: Path) -> dict[str, float]:
-    out: dict[str, float] = {"bodies": float(bodies)}
+async def run(bodies: int, calibrations: int, methods: list[str], world: Path) -> dict[str, float]:
+    out: dict[str, float] = {"bodies": float(bodies), "calibrations": float(calibrations)}
     for method in methods:
-        out |= await run_method(method, bodies, world)
+        out |= await run_method(method, bodies, calibrations, world)
     return out
 
 
 def main() -> None:
     p = parser(__doc__)
-    p.add_argument("--bodies", type=int, default=3)
+    p.add_argument("--bodies", type=int, default=3, help="bodies per calibration")
+    p.add_argument("--calibrations", type=int, default=1, help="calibrations per method")
     p.add_argument("--methods", default="posture,kinematic_compensated")
     p.add_argument("--world", type=Path, default=ROOT / "config/sim/world.toml", help="world file")
     args = p.parse_args()
@@ -130,7 +145,7 @@ def main() -> None:
     logging.getLogger("drivers.base").setLevel(logging.ERROR)
     report(
         "bench_uncertainty (simulated station, real drivers)",
-        asyncio.run(run(args.bodies, methods, args.world)),
+        asyncio.run(run(args.bodies, args.calibrations, methods, args.world)),
         args.json,
     )
 
