@@ -81,9 +81,11 @@ class ChainUncertainty:
             # scipy.optimize comes with it (~0.3 s): here, once per calibration, not in a cycle
             import station.kinematics.identification  # noqa: F401
 
-            if self._cal.covariance is None or self.method != "kinematic_compensated":
+            modelled = self._cal.covariance is not None and self.method == "kinematic_compensated"
+            if not modelled:
                 self.lacks.append("calibration")
-            self._robot_var = 0.0 if self.method == "kinematic_compensated" else rp_var
+            # with a campaign's model-error term the repeatability is in it (module docstring)
+            self._robot_var = 0.0 if modelled else rp_var
 
     def posture_cov(
         self, posture: int, H_w_s: np.ndarray, q_ctrl_rad: np.ndarray, p_s_mm: np.ndarray

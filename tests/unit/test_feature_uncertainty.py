@@ -110,3 +110,45 @@ def test_posture_term_is_computed_once_per_posture() -> None:
     assert again is first
     p_s = transform_points(np.linalg.inv(H_W_S), np.array(f.nominal_mm))
     assert np.allclose(p_s, [0.0, 0.0, 205.0])
+
+
+def kinematic_record(block: dict[str, Any] | None) -> dict[str, Any]:
+    from pathlib import Path
+
+    from station.calibration.method2 import Method2Calibration
+    from station.kinematics import load_robot_model
+
+    model = load_robot_model(Path(__file__).resolve().parents[2] / "config/robots/up50n.toml")
+    H_f_s = np.eye(4)
+    H_f_s[:3, 3] = [0.0, 60.0, 100.0]
+    cal = Method2Calibration("r1", np.eye(4), H_f_s, model, "identified", covariance=block)
+    return {"method": "kinematic_compensated", "robots": {"r1": {"calibration": cal.to_dict()}}}
+
+
+def test_method2c_parameter_covariance_and_model_error() -> None:
+    # a link length (translation along a local axis): the point moves 1:1 along it
+    block = {
+        "schema": 1,
+        "parameters": ["U.a_mm"],
+        "matrix": [[0.1**2]],
+        "handeye_s": np.zeros((6, 6)).tolist(),
+        "model_error_mm": 0.0,
+    }
+    q = np.radians([10.0, -20.0, 10.0, 0.0, -30.0, 0.0])
+    rec = kinematic_record(block)
+    cu = ChainUncertainty("r1", rec, repeatability_mm=0.07)
+    from station.calibration.methods import pose_source
+
+    H_w_s = pose_source("r1", rec)(3, q)
+    res = {"measured_w_mm": transform_points(H_w_s, np.array([0.0, 0.0, 205.0])).tolist()}
+    hole = cu.feature(feature("hole"), H_w_s, q, res)
+    assert hole["U95_mm"] == pytest.approx(1.96 * 0.1, rel=0.03)  # 2c: repeatability not added
+    assert hole["uncertainty"]["lacks"] == ["sensor_calibration"]
+    iso = ChainUncertainty(
+        "r1", kinematic_record({**block, "matrix": [[0.0]], "model_error_mm": 0.05}), 0.07
+    )
+    assert iso.feature(feature("hole"), H_w_s, q, res)["U95_mm"] == pytest.approx(
+        2.7955 * 0.05, rel=0.03
+    )
+    old = ChainUncertainty("r1", kinematic_record(None), repeatability_mm=0.07)
+    assert "calibration" in old.feature(feature("hole"), H_w_s, q, res)["uncertainty"]["lacks"]
