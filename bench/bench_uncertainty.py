@@ -22,6 +22,11 @@ stated. Keys per method m (method1, method2c):
   the per-posture part); `m_uncertainty_ms_median_later`: bodies after the first;
   `m_uncertainty_cpu_ms_per_feature_first` / `_later`: CPU per feature, measured apart after
   the last body (a fresh per-robot object, then again with its per-posture part cached).
+
+`--check-sensor-on-target` instead checks one term against the truth: method 1's H_g_s
+(sphere plate, keys, the arm's nests; shared by all postures of a robot) at every feature's
+point in S, keys `method1_H_g_s_error_rms_mm` (true error, 3D RMS over all features) and
+`method1_H_g_s_predicted_rms_mm` (√ of the mean trace of its stored covariance there).
 """
 
 from __future__ import annotations
@@ -36,6 +41,8 @@ import numpy as np
 
 from bench.common import parser, report
 from bench.harness import ROOT, BenchStation, feature_errors
+from station.calibration.covariance import skew
+from station.geometry import invert, transform_points
 from station.quality.feature_uncertainty import ChainUncertainty
 from station.quality.uncertainty import coverage
 
@@ -122,6 +129,33 @@ def cpu_per_feature(
     return out[0], out[1]
 
 
+async def check_sensor_on_target(world: Path) -> dict[str, float]:
+    """Method 1's H_g_s (sphere plate, keys, the arm's nests) against the world's truth: per
+    robot the error of inv(H_k_g) · H_k_s at each of its features' points in S against the
+    stored covariance of H_g_s there (one calibration, no body)."""
+    async with BenchStation(time_scale=0.001, bodies=1, world=world) as st:
+        robots = [r.name for r in st.config.robots]
+        record, _ = await st.calibrate("posture", robots)
+        w = st.cell.world
+        sq, pred = [], []
+        for robot in robots:
+            r = record["robots"][robot]
+            H_true = invert(w.H_k_g) @ w.robot(robot).H_k_s
+            H_cal = np.array(r["H_g_s"])
+            cov = np.array(record["covariance"]["robots"][robot]["H_g_s"])
+            for f in st.features.for_robot(robot):
+                H_w_s = np.array(r["postures"][str(f.posture)]["H_w_s"])
+                p_s = transform_points(invert(H_w_s), f.nominal)
+                e = transform_points(H_cal, p_s) - transform_points(H_true, p_s)
+                J = np.hstack([-skew(p_s), np.eye(3)])
+                sq.append(float(e @ e))
+                pred.append(float(np.trace(J @ cov @ J.T)))
+        return {
+            "method1_H_g_s_error_rms_mm": float(np.sqrt(np.mean(sq))),
+            "method1_H_g_s_predicted_rms_mm": float(np.sqrt(np.mean(pred))),
+        }
+
+
 async def run(bodies: int, calibrations: int, methods: list[str], world: Path) -> dict[str, float]:
     out: dict[str, float] = {"bodies": float(bodies), "calibrations": float(calibrations)}
     for method in methods:
@@ -134,6 +168,11 @@ def main() -> None:
     p.add_argument("--bodies", type=int, default=3, help="bodies per calibration")
     p.add_argument("--calibrations", type=int, default=1, help="calibrations per method")
     p.add_argument("--methods", default="posture,kinematic_compensated")
+    p.add_argument(
+        "--check-sensor-on-target",
+        action="store_true",
+        help="only: method 1's H_g_s against the truth (one calibration, no body)",
+    )
     p.add_argument("--world", type=Path, default=ROOT / "config/sim/world.toml", help="world file")
     args = p.parse_args()
     methods = [m.strip() for m in args.methods.split(",") if m.strip()]
@@ -143,11 +182,11 @@ def main() -> None:
     logging.basicConfig(level=logging.WARNING)
     logging.getLogger("can.interfaces.socketcand").setLevel(logging.ERROR)
     logging.getLogger("drivers.base").setLevel(logging.ERROR)
-    report(
-        "bench_uncertainty (simulated station, real drivers)",
-        asyncio.run(run(args.bodies, args.calibrations, methods, args.world)),
-        args.json,
-    )
+    if args.check_sensor_on_target:
+        figures = asyncio.run(check_sensor_on_target(args.world))
+    else:
+        figures = asyncio.run(run(args.bodies, args.calibrations, methods, args.world))
+    report("bench_uncertainty (simulated station, real drivers)", figures, args.json)
 
 
 if __name__ == "__main__":

@@ -253,6 +253,7 @@ def method1_covariances(record: Mapping[str, Any], cell: CellData) -> dict[str, 
             )
             per_posture[name] = _matrix(cov)
         out["robots"][robot] = {
+            "H_g_s": _matrix(cov_g_s),
             "sigma_nests_mm": sigma_nests,
             "sigma_arm_nests_mm": sigma_arm_nests,
             "postures": per_posture,
