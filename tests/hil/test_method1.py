@@ -27,6 +27,7 @@ import pytest
 from sim_devices.operator import SimOperator
 from station.assembly import Station
 from station.calibration.cell import CellData
+from station.calibration.covariance import skew
 from station.calibration.errors import CalibrationError
 from station.calibration.method1_procedure import calibrate_method1
 from station.calibration.procedure import Procedure, StepFailed
@@ -64,6 +65,15 @@ async def _method1_accuracy(sim_station):
         assert max(errors) < 0.15, errors
         assert record["workload"]["tracker"] == 6 + 4 * len(POSTURES)
         assert any(p.action["do"] == "place_smr" for p in operator.prompts)
+        # the stored covariance (issue 17) at the same point: of the size derived above
+        # (≈ 0.06 mm 3D RMS without the robot and the flank terms it does not model)
+        block = record["covariance"]["robots"][ROBOT]
+        assert record["covariance"]["schema"] == 1
+        J = np.hstack([-skew(p_s), np.eye(3)])
+        for posture in POSTURES:
+            cov = np.array(block["postures"][str(posture)])
+            assert np.linalg.eigvalsh(cov).min() > -1e-12
+            assert 0.02 < np.sqrt(np.trace(J @ cov @ J.T)) < 0.15
 
 
 def test_a_beam_break_is_a_redo_and_three_make_the_step_fail(sim_station):
