@@ -28,6 +28,7 @@ the draws' first column scaled, computed once).
 
 from __future__ import annotations
 
+import logging
 from collections.abc import Mapping
 from typing import Any
 
@@ -37,6 +38,8 @@ from station.calibration.method2 import Method2Calibration
 from station.features import Feature
 from station.geometry import invert, transform_points
 from station.quality.uncertainty import MultivariateGaussian, point_in_w, shortest_interval
+
+log = logging.getLogger(__name__)
 
 TRIALS = 10_000
 RP_PER_SIGMA = 1.596 + 3 * 0.674
@@ -147,9 +150,25 @@ class ChainUncertainty:
         q_ctrl_rad: np.ndarray,
         result: Mapping[str, Any],
     ) -> dict[str, Any]:
-        """{"U95_mm", "uncertainty"} for a measured feature result (None when not measured)."""
+        """{"U95_mm", "uncertainty"} for a measured feature result (None when not measured, or
+        when the record's covariance cannot be used: logged, the measurement itself stands)."""
         if result.get("measured_w_mm") is None:
             return {"U95_mm": None, "uncertainty": None}
+        try:
+            return self._feature(feature, H_w_s, q_ctrl_rad, result)
+        except (ValueError, KeyError, TypeError, np.linalg.LinAlgError) as exc:
+            log.warning(
+                "%s: no U95 (%s calibration of %s): %s", feature.name, self.method, self.robot, exc
+            )
+            return {"U95_mm": None, "uncertainty": None}
+
+    def _feature(
+        self,
+        feature: Feature,
+        H_w_s: np.ndarray,
+        q_ctrl_rad: np.ndarray,
+        result: Mapping[str, Any],
+    ) -> dict[str, Any]:
         p_w = np.array(result["measured_w_mm"])
         p_s = transform_points(invert(np.asarray(H_w_s, float)), p_w)
         C_cal = self.posture_cov(feature.posture, H_w_s, q_ctrl_rad, p_s)

@@ -152,3 +152,13 @@ def test_method2c_parameter_covariance_and_model_error() -> None:
     )
     old = ChainUncertainty("r1", kinematic_record(None), repeatability_mm=0.07)
     assert "calibration" in old.feature(feature("hole"), H_w_s, q, res)["uncertainty"]["lacks"]
+
+
+def test_a_covariance_that_cannot_be_used_gives_no_u95_not_a_failed_measurement() -> None:
+    rec = posture_record(np.eye(6))
+    rec["covariance"]["robots"]["r1"]["postures"]["3"] = [[1.0, 2.0], [3.0, 4.0]]
+    cu = ChainUncertainty("r1", rec, repeatability_mm=0.07)
+    assert cu.feature(feature("hole"), H_W_S, Q, result({})) == {
+        "U95_mm": None,
+        "uncertainty": None,
+    }
