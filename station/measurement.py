@@ -14,6 +14,7 @@ import numpy as np
 
 from station.features import Feature
 from station.geometry import transform_points
+from station.quality.thermal import Compensation, Temperatures
 from station.vision.hole import HoleResult, measure_hole
 from station.vision.sensor import SensorModel
 from station.vision.surface import SurfaceResult, measure_surface_point
@@ -86,6 +87,13 @@ def measure_feature(
             )
         p_s = r.point_s_mm
     p_w = transform_points(H_w_s, p_s)  # type: ignore[arg-type]  # set when r.ok
+    result = not_measured(feature, "", _quality(r.quality), calibration)
+    result.update(reason=None, diameter_mm=diameter, **compare(feature, p_w))
+    return result
+
+
+def compare(feature: Feature, p_w: np.ndarray) -> dict[str, Any]:
+    """status, measured_w_mm, deviation_w_mm, deviation_normal_mm of a point measured in W."""
     dev = p_w - feature.nominal
     dev_n = float(dev @ np.array(feature.normal))
     within_n = abs(dev_n) <= feature.normal_tolerance_mm
@@ -93,16 +101,32 @@ def measure_feature(
         ok = within_n and float(np.linalg.norm(dev)) <= feature.tolerance_mm
     else:
         ok = within_n
-    result = not_measured(feature, "", _quality(r.quality), calibration)
-    result.update(
-        status=OK if ok else NOK,
-        reason=None,
-        measured_w_mm=p_w.tolist(),
-        deviation_w_mm=dev.tolist(),
-        deviation_normal_mm=dev_n,
-        diameter_mm=diameter,
-    )
-    return result
+    return {
+        "status": OK if ok else NOK,
+        "measured_w_mm": p_w.tolist(),
+        "deviation_w_mm": dev.tolist(),
+        "deviation_normal_mm": dev_n,
+    }
+
+
+def at_reference(
+    result: dict[str, Any], feature: Feature, comp: Compensation, temps: Temperatures
+) -> dict[str, Any]:
+    """The feature result with its `temperature` statement; when compensated, the measured point
+    brought to the reference temperature (`measured_w_mm`, the deviations and the status from
+    it; the point as measured in `measured_at_body_w_mm`)."""
+    out = dict(result)
+    statement = comp.statement(temps)
+    out["temperature"] = statement
+    if result.get("measured_w_mm") is None or not statement["compensated"]:
+        if result.get("measured_w_mm") is None:
+            out["temperature"] = {**statement, "compensated": False, "reason": "not measured"}
+        return out
+    assert temps.body_c is not None  # compensated
+    p_body = np.asarray(result["measured_w_mm"], float)
+    out["measured_at_body_w_mm"] = p_body.tolist()
+    out.update(compare(feature, comp.to_reference(p_body, temps.body_c)))
+    return out
 
 
 def verdict(features: list[dict[str, Any]]) -> str:
