@@ -61,10 +61,10 @@ class _ArmSource:
 
 def load_programs(path: Path) -> dict[str, dict[int, list[float]]]:
     """Robot programs (controller joints in deg per posture number) by robot: the measuring
-    postures and the calibration postures (sweeps, campaign) alike."""
+    postures, the calibration postures (sweeps, campaign) and the drift-check postures alike."""
     data = read_toml(path)
     out: dict[str, dict[int, list[float]]] = {}
-    for table in ("postures", "calibration_postures"):
+    for table in ("postures", "calibration_postures", "reference_postures"):
         rows = data.get(table, [])
         if not isinstance(rows, list):
             raise ConfigError([f"{path}: {table}: expected a list of tables"])
@@ -206,6 +206,9 @@ class SimCell:
             ),
             on_body=self._on_body,
             port=free_or_any(self.ports.get("plc")),
+            # the PLC's cell-air and body sensors read the world's temperatures (their own
+            # error is not modelled)
+            temperatures=lambda: (w.cell_temperature_c(), w.body_temperature_c()),
         )
         await self.plc.start()
         log.info("sim cell started: %s", self.endpoints())

@@ -13,6 +13,7 @@ Calibration postures (table `calibration_postures`; the station's
 - 1000: the calibration posture (sensor facing the sphere plate / the target stand);
 - 1001-1010: joint 1 alone from −45° to 45°, the other joints at posture 1000 (base frame);
 - 1101-1110: joint 2 alone from −20° to 40°, the other joints at posture 1000 (base frame);
+- 900: the drift check (table `reference_postures`): the robot's reference hole plate;
 - 2001-2100: the method-2c campaign: 100 poses chosen D-optimally (`plan_campaign`, nominal
   model) within ±30° per joint of the robot's measuring postures, for an SMR in nest N4 of the
   target mounted on the rod (position from the drawings).
@@ -42,6 +43,7 @@ ROLLS_DEG = tuple(range(-180, 180, 30))
 SEED_DEG = (0.0, 20.0, -10.0, 0.0, -60.0, 0.0)
 
 CALIBRATION_POSTURE = 1000
+REFERENCE_POSTURE = 900  # the drift check: the robot's hole plate (world `reference_artefacts`)
 JOINT1_SWEEP = (1001, np.linspace(-45.0, 45.0, 10))  # first posture number, joint 1 (deg)
 JOINT2_SWEEP = (1101, np.linspace(-20.0, 40.0, 10))  # first posture number, joint 2 (deg)
 CAMPAIGN_FIRST, CAMPAIGN_POSES, CAMPAIGN_SPREAD_DEG, CAMPAIGN_SEED = 2001, 100, 30.0, 0
@@ -120,6 +122,28 @@ def make_programs(world: WorldConfig, base: Path) -> list[dict[str, object]]:
     return rows
 
 
+def make_reference_programs(world: WorldConfig, base: Path) -> list[dict[str, object]]:
+    """Per robot the drift-check posture (REFERENCE_POSTURE): its hole plate on the laser cross
+    at the standoff, from the plate's drawing position (never its as-built one)."""
+    rows = []
+    robots = {r.name: r for r in world.robots}
+    for a in world.reference_artefacts:
+        hole = Feature(
+            id=REFERENCE_POSTURE,
+            name=f"REF-{a.robot}",
+            kind="hole",
+            nominal_mm=a.centre_design_w_mm,
+            normal=a.normal,
+            diameter_mm=a.diameter_mm,
+            tolerance_mm=1.0,
+            normal_tolerance_mm=1.0,
+            robot=a.robot,
+            posture=REFERENCE_POSTURE,
+        )
+        rows += program_for(robots[a.robot], [hole], base)
+    return rows
+
+
 def _row(robot: str, posture: int, purpose: str, q_ctrl_deg: np.ndarray) -> dict[str, object]:
     return {
         "robot": robot,
@@ -183,7 +207,12 @@ def main(argv: list[str] | None = None) -> None:
         "--out config/sim/programs.toml`\n"
         "from the nominal model, the layout drawing and the CAD features (never from the truth)."
     )
-    tables = [("postures", rows), ("calibration_postures", calibration)]
+    reference = make_reference_programs(world, args.world.parent)
+    tables = [
+        ("postures", rows),
+        ("calibration_postures", calibration),
+        ("reference_postures", reference),
+    ]
     args.out.write_text(toml_document(header, {"schema_version": 1}, tables))
     print(f"wrote {args.out}: {len(rows)} measuring and {len(calibration)} calibration postures")
 

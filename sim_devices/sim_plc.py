@@ -29,6 +29,8 @@ log = logging.getLogger(__name__)
 # second implementation of the documented protocol and does not import the driver's codec.
 _PLC_ADDRESS, _PLC_COUNT = 0, 13  # heartbeat, flags, body seq, fault, 9 registers of VIN
 _STATION_ADDRESS, _STATION_COUNT = 20, 4  # heartbeat, state, result, result seq
+_TEMP_ADDRESS, _TEMP_COUNT = 30, 3  # cell air, body (INT16, 0.01 °C), validity flags
+_FLAG_CELL_T, _FLAG_BODY_T = 0x1, 0x2
 _FLAG_PRESENT, _FLAG_CLAMPED, _FLAG_ID_VALID = 0x1, 0x2, 0x4
 _VIN_REGISTERS = 9
 _VIN = re.compile(r"[A-HJ-NPR-Z0-9]{17}")
@@ -58,6 +60,18 @@ class StationBlock:
     state: StationState
     result: Result
     result_seq: int
+
+
+def temperature_registers(cell_c: float | None, body_c: float | None) -> list[int]:
+    """Registers 30..32: INT16 two's complement in 0.01 °C, then the validity flags."""
+
+    def counts(value: float | None) -> int:
+        return 0 if value is None else round(value * 100.0) & 0xFFFF
+
+    flags = (_FLAG_CELL_T if cell_c is not None else 0) | (
+        _FLAG_BODY_T if body_c is not None else 0
+    )
+    return [counts(cell_c), counts(body_c), flags]
 
 
 def _vin_registers(vin: str) -> list[int]:
@@ -197,7 +211,9 @@ class PlcLogic:
 
 
 class SimLinePlc:
-    """The simulated PLC on Modbus TCP host:port (0: a free port, see `port` after start)."""
+    """The simulated PLC on Modbus TCP host:port (0: a free port, see `port` after start).
+    `temperatures()` gives (cell air, body) in °C as its sensors read them now (None: that
+    sensor invalid); without it both read invalid."""
 
     def __init__(
         self,
@@ -205,10 +221,12 @@ class SimLinePlc:
         on_body: Callable[[BodyEvent], None] | None = None,
         host: str = "127.0.0.1",
         port: int = 0,
+        temperatures: Callable[[], tuple[float | None, float | None]] | None = None,
     ) -> None:
         self.config = config
         self.logic = PlcLogic(config)
         self.on_body = on_body
+        self.temperatures = temperatures
         self.plc_hb = 0
         self._task: asyncio.Task[None] | None = None
         self.modbus = ModbusSimServer(
@@ -216,6 +234,9 @@ class SimLinePlc:
             [
                 SimData(_PLC_ADDRESS, count=_PLC_COUNT, datatype=DataType.REGISTERS, readonly=True),
                 SimData(_STATION_ADDRESS, count=_STATION_COUNT, datatype=DataType.REGISTERS),
+                SimData(
+                    _TEMP_ADDRESS, count=_TEMP_COUNT, datatype=DataType.REGISTERS, readonly=True
+                ),
             ],
             self._modbus_action,
             device_id=config.device_id,
@@ -278,4 +299,7 @@ class SimLinePlc:
             self._emit(self.logic.update(now))
         base = _PLC_ADDRESS - start_address
         registers[base : base + _PLC_COUNT] = self.logic.plc_registers(self.plc_hb)
+        cell_c, body_c = self.temperatures() if self.temperatures is not None else (None, None)
+        base = _TEMP_ADDRESS - start_address
+        registers[base : base + _TEMP_COUNT] = temperature_registers(cell_c, body_c)
         return None

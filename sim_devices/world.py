@@ -10,6 +10,7 @@ the same sequence of calls, the same noise. Frames and units as in DESIGN.md (mm
 from __future__ import annotations
 
 import zlib
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal
@@ -59,13 +60,37 @@ class BeamBlocked(WorldError):
 
 @dataclass
 class BodyInFixture:
-    """The body now in the fixture: its relocation and its true features in W."""
+    """The body now in the fixture: its relocation and its true features in W, at the reference
+    temperature (`centres_ref_w_mm`) and now (`centre_w`, `centres_w_mm`: grown by the body's
+    temperature about the fixture's fixed point, `scale()` = 1 + α ΔT)."""
 
     body_id: str
     H_w_body: np.ndarray
-    centres_w_mm: dict[int, np.ndarray]
+    centres_ref_w_mm: dict[int, np.ndarray]
     normals_w: dict[int, np.ndarray]
     diameters_mm: dict[int, float]
+    fixed_point_w_mm: np.ndarray
+    scale: Callable[[], float]
+
+    def centre_w(self, feature_id: int) -> np.ndarray:
+        """True centre of a feature in W now (mm)."""
+        c = self.fixed_point_w_mm
+        return c + (self.centres_ref_w_mm[feature_id] - c) * self.scale()
+
+    @property
+    def centres_w_mm(self) -> dict[int, np.ndarray]:
+        """True centres in W now, by feature id (mm)."""
+        return {i: self.centre_w(i) for i in self.centres_ref_w_mm}
+
+
+@dataclass(frozen=True)
+class ReferenceHole:
+    """A drift-check artefact's hole: true centre and normal in W, diameter (mm)."""
+
+    robot: str
+    centre_w_mm: np.ndarray
+    normal_w: np.ndarray
+    diameter_mm: float
 
 
 @dataclass
@@ -83,6 +108,7 @@ class RobotState:
     approach: np.ndarray = field(default_factory=lambda: np.ones(6))
     mounted: Tool | None = "sensor"
     H_mount_error: np.ndarray = field(default_factory=lambda: np.eye(4))
+    H_settle: np.ndarray = field(default_factory=lambda: np.eye(4))
 
 
 class World:
@@ -122,6 +148,15 @@ class World:
         self.target_at: tuple[str, str] = ("bench", "")
         self.H_w_g_stand: np.ndarray | None = None
         self.body: BodyInFixture | None = None
+        self.reference_holes = {
+            a.robot: ReferenceHole(
+                a.robot,
+                np.add(a.centre_design_w_mm, a.centre_error_mm),
+                np.asarray(a.normal, float) / np.linalg.norm(a.normal),
+                a.diameter_mm,
+            )
+            for a in config.reference_artefacts
+        }
         self._type_deviation = self._stream("body-type").normal(
             0.0, config.body.type_deviation_sigma_mm, (len(self.features.features), 3)
         )
@@ -195,6 +230,21 @@ class World:
         warm = 1.0 - np.exp(-self.clock_s / 3600.0 / th.warmup_tau_h)
         return self.cell_temperature_c() + th.warmup_rise_c * float(warm)
 
+    def body_temperature_c(self) -> float | None:
+        """Temperature of the body in the fixture (°C), None without one: bodies come from a
+        paint-free body shop in the same hall, so the thin sheet follows the cell air (minutes)
+        and sits `body.excess_c` above it."""
+        if self.body is None:
+            return None
+        return self.cell_temperature_c() + self.config.body.excess_c
+
+    def body_scale(self) -> float:
+        """1 + α (T_body − T_ref): how much larger the body is now than its geometry at T_ref."""
+        t = self.body_temperature_c()
+        if t is None:
+            return 1.0
+        return 1.0 + self.config.body.expansion_per_c * (t - self.config.thermal.reference_c)
+
     def _arm_delta_c(self) -> float:
         return self.arm_temperature_c() - self.config.thermal.reference_c
 
@@ -237,9 +287,15 @@ class World:
         return r.truth.nominal.joints_to_controller(q)
 
     def H_w_f(self, name: str) -> np.ndarray:
-        """True flange pose of robot `name` in W."""
+        """True flange pose of robot `name` in W (after any `settle_base`)."""
         r = self.robot(name)
-        return r.truth.H_w_f(r.q_link_rad, r.approach, self._arm_delta_c())
+        return compose(r.H_settle, r.truth.H_w_f(r.q_link_rad, r.approach, self._arm_delta_c()))
+
+    def settle_base(self, name: str, shift_w_mm: np.ndarray) -> None:
+        """Shift robot `name`'s base by `shift_w_mm` (W) on top of any earlier shift: a settling
+        foundation or a knock, a drift no calibration of the past knows."""
+        r = self.robot(name)
+        r.H_settle = compose(translation(tuple(np.asarray(shift_w_mm, float))), r.H_settle)
 
     def H_w_k(self, name: str) -> np.ndarray:
         """True pose in W of what is mounted on the rod's key (the rod key frame + mount error)."""
@@ -327,7 +383,8 @@ class World:
             normals[f.id] = transform_vectors(H_w_body, np.array(f.normal))
             if f.diameter_mm is not None:
                 dias[f.id] = f.diameter_mm + ddia[i]
-        self.body = BodyInFixture(body_id, H_w_body, centres, normals, dias)
+        fixed = transform_points(H_w_body, np.array(self.config.body.fixed_point_mm))
+        self.body = BodyInFixture(body_id, H_w_body, centres, normals, dias, fixed, self.body_scale)
         return self.body
 
     def unload_body(self) -> None:
@@ -467,7 +524,7 @@ class World:
         best, best_off = None, np.inf
         wr = r.sensor.working_range
         for f in self.features.for_robot(name) or self.features.features:
-            c = transform_points(H_s_w, self.body.centres_w_mm[f.id])
+            c = transform_points(H_s_w, self.body.centre_w(f.id))
             if not wr.min_z_mm < c[2] < wr.max_z_mm:
                 continue
             off = float(np.hypot(c[0], c[1]))
@@ -498,6 +555,10 @@ class World:
             return render_spheres(
                 r.sensor, centres, t.sphere_radius_mm, rng, H_s_plate=plate, exposure_us=exposure_us
             )
+        reference = self.reference_hole_in_view(name)
+        if reference is not None:
+            H_s_h = compose(H_s_w, _frame_at(reference.centre_w_mm, reference.normal_w))
+            return render_hole(r.sensor, H_s_h, reference.diameter_mm, rng, exposure_us=exposure_us)
         feature = self.feature_in_view(name)
         if feature is None:
             # Nothing in the working range: the cell floor 2 m away.
@@ -506,13 +567,27 @@ class World:
             )
         assert self.body is not None
         H_s_h = compose(
-            H_s_w, _frame_at(self.body.centres_w_mm[feature.id], self.body.normals_w[feature.id])
+            H_s_w, _frame_at(self.body.centre_w(feature.id), self.body.normals_w[feature.id])
         )
         if feature.kind == "hole":
             return render_hole(
                 r.sensor, H_s_h, self.body.diameters_mm[feature.id], rng, exposure_us=exposure_us
             )
         return render_surface(r.sensor, H_s_h, rng, exposure_us=exposure_us)
+
+    def reference_hole_in_view(self, name: str) -> ReferenceHole | None:
+        """Robot `name`'s drift-check hole when it lies near the optical axis inside the working
+        range (the sensor looking at the plate), else None."""
+        hole = self.reference_holes.get(name)
+        if hole is None:
+            return None
+        r = self.robot(name)
+        c = transform_points(invert(self.H_w_s(name)), hole.centre_w_mm)
+        wr = r.sensor.working_range
+        half_fov = 0.5 * r.sensor.camera.height_px / r.sensor.camera.fy_px * c[2]
+        if wr.min_z_mm < c[2] < wr.max_z_mm and float(np.hypot(c[0], c[1])) < half_fov:
+            return hole
+        return None
 
 
 @dataclass(frozen=True)

@@ -59,6 +59,23 @@ class BodyTruth(StrictModel):
     type_deviation_sigma_mm: NonNegative
     body_deviation_sigma_mm: NonNegative
     diameter_sigma_mm: NonNegative
+    # The body's thermal growth: its geometry holds at thermal.reference_c and grows by
+    # expansion_per_c about fixed_point_mm (body frame: the fixture's primary locating pin).
+    expansion_per_c: NonNegative = 0.0
+    fixed_point_mm: Vec3 = (0.0, 0.0, 0.0)
+    # T_body = T_cell + excess_c (bodies from a paint-free body shop: the hall's air).
+    excess_c: float = 0.0
+
+
+class ReferenceArtefactTruth(StrictModel):
+    """A drift-check hole plate fixed in the cell for `robot`: its reamed hole (centre in W at
+    the drawing position plus the as-built error, mm), the plate normal and the hole diameter."""
+
+    robot: str
+    centre_design_w_mm: Vec3
+    centre_error_mm: Vec3 = (0.0, 0.0, 0.0)
+    normal: Vec3
+    diameter_mm: Positive
 
 
 class KeyGeometry(StrictModel):
@@ -258,6 +275,7 @@ class WorldConfig(StrictModel):
     arm_systematics: ArmSystematics = Field(default_factory=ArmSystematics)
     artefact_truth: ArtefactTruth = Field(default_factory=ArtefactTruth)
     faults: list[FaultConfig] = Field(default_factory=list)
+    reference_artefacts: list[ReferenceArtefactTruth] = Field(default_factory=list)
 
     @model_validator(mode="after")
     def _placements_cover_robots(self) -> WorldConfig:

@@ -2,6 +2,14 @@
 
 from drivers.plc.client import ModbusLinePlc, PlcConfig
 from drivers.plc.interface import LinePlc
-from drivers.plc.registers import LineStatus, Result, StationState
+from drivers.plc.registers import CellTemperatures, LineStatus, Result, StationState
 
-__all__ = ["LinePlc", "LineStatus", "ModbusLinePlc", "PlcConfig", "Result", "StationState"]
+__all__ = [
+    "CellTemperatures",
+    "LinePlc",
+    "LineStatus",
+    "ModbusLinePlc",
+    "PlcConfig",
+    "Result",
+    "StationState",
+]

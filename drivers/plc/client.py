@@ -20,6 +20,9 @@ from drivers.plc.registers import (
     PLC_COUNT,
     STATION_HB_ADDRESS,
     STATION_STATE_ADDRESS,
+    TEMP_ADDRESS,
+    TEMP_COUNT,
+    CellTemperatures,
     LineStatus,
     Result,
     StationState,
@@ -64,6 +67,16 @@ class ModbusLinePlc(ModbusTcpDevice):
             self._health.error("stale_data", str(exc))
             raise
         return status
+
+    async def read_temperatures(self) -> CellTemperatures:
+        """Cell air and body temperature (°C; None where the PLC flags its sensor invalid);
+        ProtocolError on a malformed block."""
+        registers = await self._read(TEMP_ADDRESS, TEMP_COUNT, "read temperature block")
+        try:
+            return CellTemperatures.from_registers(registers)
+        except RegisterMapError as exc:
+            self._health.error("protocol_errors", str(exc))
+            raise ProtocolError(self.name, f"temperature block: {exc}") from exc
 
     async def set_state(self, state: StationState) -> None:
         await self._write(STATION_STATE_ADDRESS, [int(state)], f"set state {state.name}")

@@ -5,7 +5,7 @@ from __future__ import annotations
 from typing import Protocol, runtime_checkable
 
 from drivers.device import Device
-from drivers.plc.registers import LineStatus, StationState
+from drivers.plc.registers import CellTemperatures, LineStatus, StationState
 
 
 @runtime_checkable
@@ -13,6 +13,8 @@ class LinePlc(Device, Protocol):
     """Body handshake: the PLC presents and clamps a body, the station measures and reports."""
 
     async def read_line(self) -> LineStatus: ...
+
+    async def read_temperatures(self) -> CellTemperatures: ...
 
     async def set_state(self, state: StationState) -> None: ...
 

@@ -14,8 +14,13 @@ station block (the station writes with FC16)
   21     STATION_STATE 0 off, 1 ready, 2 busy, 3 done
   22     RESULT        0 none, 1 OK, 2 NOK
   23     RESULT_SEQ    BODY_SEQ that RESULT belongs to
-Addresses 13..19 do not exist (exception 02); STATION_STATE > 3 or RESULT > 2 is refused with
-exception 03. DONE, RESULT and RESULT_SEQ are written together in one request (21..23).
+temperature block (the PLC writes; read with FC03 30..32, apart from the handshake)
+  30     CELL_AIR_T    INT16 two's complement, 0.01 °C: air temperature in the cell
+  31     BODY_T        INT16 two's complement, 0.01 °C: the body in the station (contact sensor)
+  32     TEMP_FLAGS    bit 0 CELL_AIR_T valid, bit 1 BODY_T valid (an invalid value reads 0)
+Addresses 13..19 and 24..29 do not exist (exception 02); STATION_STATE > 3 or RESULT > 2 is
+refused with exception 03. DONE, RESULT and RESULT_SEQ are written together in one request
+(21..23).
 """
 
 from __future__ import annotations
@@ -42,6 +47,11 @@ STATION_ADDRESS = 20
 STATION_COUNT = 4
 STATION_HB_ADDRESS = 20
 STATION_STATE_ADDRESS = 21
+TEMP_ADDRESS = 30
+TEMP_COUNT = 3
+TEMP_SCALE_C = 0.01
+FLAG_CELL_T_VALID = 1 << 0
+FLAG_BODY_T_VALID = 1 << 1
 
 FLAG_BODY_PRESENT = 1 << 0
 FLAG_FIXTURE_CLAMPED = 1 << 1
@@ -176,3 +186,45 @@ class StationBlock:
         except ValueError:
             raise RegisterMapError(f"RESULT: unknown result {result}") from None
         return cls(hb, station_state, station_result, seq)
+
+
+def _int16(value: int) -> int:
+    """A register (0..65535, checked by `check_block`) read as INT16 two's complement."""
+    return value - 0x10000 if value & 0x8000 else value
+
+
+def _temperature_register(value_c: float | None, field: str) -> int:
+    if value_c is None:
+        return 0
+    counts = round(value_c / TEMP_SCALE_C)
+    if not -0x8000 <= counts <= 0x7FFF:
+        raise RegisterMapError(f"{field}: {value_c!r} °C outside the INT16 range of 0.01 °C")
+    return counts & 0xFFFF
+
+
+@dataclass(frozen=True)
+class CellTemperatures:
+    """The temperature block (°C, 0.01 °C resolution); None where the PLC flags it invalid."""
+
+    cell_c: float | None
+    body_c: float | None
+
+    def to_registers(self) -> list[int]:
+        flags = (FLAG_CELL_T_VALID if self.cell_c is not None else 0) | (
+            FLAG_BODY_T_VALID if self.body_c is not None else 0
+        )
+        return [
+            _temperature_register(self.cell_c, "CELL_AIR_T"),
+            _temperature_register(self.body_c, "BODY_T"),
+            flags,
+        ]
+
+    @classmethod
+    def from_registers(cls, registers: Sequence[int]) -> CellTemperatures:
+        cell, body, flags = check_block(registers, TEMP_COUNT, "temperature block")
+        if flags & ~(FLAG_CELL_T_VALID | FLAG_BODY_T_VALID):
+            raise RegisterMapError(f"TEMP_FLAGS: undefined bits set in 0x{flags:04X}")
+        return cls(
+            cell_c=_int16(cell) * TEMP_SCALE_C if flags & FLAG_CELL_T_VALID else None,
+            body_c=_int16(body) * TEMP_SCALE_C if flags & FLAG_BODY_T_VALID else None,
+        )

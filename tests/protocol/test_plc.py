@@ -140,3 +140,25 @@ def test_missing_station_heartbeat_while_busy_is_a_plc_fault(run, cell):
 def test_sim_config_refuses_bad_vins():
     with pytest.raises(ValueError, match=r"bodies\[1\]"):
         SimPlcConfig(bodies=(BODIES[0], "NOT-A-VIN"))
+
+
+def test_temperatures_from_the_plc_with_their_validity(run, fast_link):
+    async def scenario():
+        now: list[tuple[float | None, float | None]] = [(21.37, -3.5)]
+        sim = SimLinePlc(SimPlcConfig(bodies=BODIES), temperatures=lambda: now[0])
+        await sim.start()
+        plc = ModbusLinePlc(PlcConfig(ModbusTcpConfig(port=sim.port, link=fast_link)))
+        try:
+            await plc.connect()
+            t = await plc.read_temperatures()
+            assert t.cell_c == pytest.approx(21.37)
+            assert t.body_c == pytest.approx(-3.5)
+            now[0] = (20.0, None)
+            t = await plc.read_temperatures()
+            assert t.cell_c == pytest.approx(20.0)
+            assert t.body_c is None
+        finally:
+            await plc.close()
+            await sim.stop()
+
+    run(scenario())
