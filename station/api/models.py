@@ -161,6 +161,24 @@ class FeatureResult(_Open):
     quality: dict[str, Any] | None
     joints_deg: list[float] | None = None
     timing_ms: PostureTiming | None = None
+    # results at 20 °C (issue 17 item 5): the temperature statement; the point as measured
+    # at the body's temperature when measured_w_mm is the compensated one
+    temperature: TemperatureStatement | None = None
+    measured_at_body_w_mm: list[float] | None = None
+
+
+class TemperatureStatement(_Open):
+    """What a result was measured at and whether it is reported at `reference_c` (°C): the
+    PLC's cell air and body temperatures (None: not valid), the body's expansion coefficient
+    (1/K) and the fixed point of its growth (W, mm); `reason` says why it was not compensated."""
+
+    cell_c: float | None
+    body_c: float | None
+    reference_c: float
+    compensated: bool
+    reason: str | None
+    expansion_per_c: float
+    fixed_point_w_mm: list[float]
 
 
 class CycleResult(_Open):
@@ -175,6 +193,7 @@ class CycleResult(_Open):
     finished: str
     verdict: Literal["OK", "NOK", "INCOMPLETE"]
     features: list[FeatureResult]
+    temperature: TemperatureStatement | None = None  # the body's (issue 17 item 5)
 
 
 class StatePublication(_Open):

@@ -26,6 +26,14 @@ class CellData:
     postures: dict[str, list[int]]
     models: dict[str, RobotModel] = field(default_factory=dict)
     calibration_postures: CalibrationPostures | None = None
+    # the drift check's posture per robot: a posture calibration (method 1) poses it too
+    drift_postures: dict[str, int] = field(default_factory=dict)
+
+    def posed_postures(self, robot: str) -> list[int]:
+        """The postures a posture calibration gives a pose: the measuring ones, then the
+        drift check's."""
+        extra = [self.drift_postures[robot]] if robot in self.drift_postures else []
+        return self.postures[robot] + extra
 
 
 async def measure_body_frame(proc: Procedure, ins: Instruments, cell: CellData) -> RegisteredFrame:

@@ -121,7 +121,7 @@ async def calibrate_robot(
         {"do": "mount", "robot": robot, "tool": "target"},
     )
     postures: dict[str, Any] = {}
-    for posture in cell.postures[robot]:
+    for posture in cell.posed_postures(robot):
         try:
             await ins.motion[robot].move_to(posture, MOVE_TIMEOUT_S)
         except DeviceError as exc:

@@ -24,6 +24,7 @@ from pydantic import (
     Field,
     ValidationError,
     field_validator,
+    model_validator,
 )
 from pydantic_core import ErrorDetails
 
@@ -234,6 +235,50 @@ class CycleSection(StrictModel):
     release_timeout_s: float = Field(default=60.0, gt=0)
 
 
+class TemperatureSection(StrictModel):
+    """Results at the reference temperature (ISO 1, docs/quality.md "Results at 20 °C"): the
+    body's expansion coefficient (1/K; steel 11.5e-6) and the point the fixture holds it by
+    (body frame W, mm: the primary locating pin), about which it grows."""
+
+    compensate: bool = True
+    reference_c: float = 20.0
+    expansion_per_c: float = Field(default=11.5e-6, ge=0, lt=1e-3)
+    fixed_point_w_mm: tuple[float, float, float] = (0.0, 0.0, 0.0)
+
+
+class DriftArtefact(StrictModel):
+    """One robot's drift-check artefact: its hole (drawing position in W, normal, diameter) and
+    the robot program posture that looks at it."""
+
+    robot: str
+    posture: int = Field(ge=1, le=65535)
+    centre_w_mm: tuple[float, float, float]
+    normal: tuple[float, float, float]
+    diameter_mm: float = Field(gt=0)
+
+
+class DriftSection(StrictModel):
+    """Drift checks on the reference artefacts (docs/quality.md "Drift check"): `repeats`
+    approaches per check, the alarm after `consecutive` checks beyond `threshold_mm`; on a
+    schedule every `every_bodies` results and/or every `every_h` hours (0: not on that count)."""
+
+    threshold_mm: float = Field(default=0.06, gt=0)
+    consecutive: int = Field(default=2, ge=1, le=100)
+    repeats: int = Field(default=3, ge=1, le=50)
+    every_bodies: int = Field(default=0, ge=0)
+    every_h: float = Field(default=0.0, ge=0)
+    artefacts: list[DriftArtefact] = Field(default_factory=list)
+
+    @field_validator("artefacts")
+    @classmethod
+    def _one_per_robot(cls, artefacts: list[DriftArtefact]) -> list[DriftArtefact]:
+        names = [a.robot for a in artefacts]
+        dupes = sorted({n for n in names if names.count(n) > 1})
+        if dupes:
+            raise ValueError(f"one drift artefact per robot, repeated: {', '.join(dupes)}")
+        return artefacts
+
+
 class QualitySection(StrictModel):
     """SPC alarms after every committed result (docs/quality.md, "Alarms from the daemon").
 
@@ -259,6 +304,8 @@ class QualitySection(StrictModel):
         le=1000,
         description="fewest runs of a gauge study (type-1 floor 25, station/quality/gauge.py)",
     )
+    temperature: TemperatureSection = TemperatureSection()
+    drift: DriftSection = DriftSection()
 
     @field_validator("rules")
     @classmethod
@@ -291,6 +338,14 @@ class StationConfig(StrictModel):
         if dupes:
             raise ValueError(f"robot names must be unique, repeated: {', '.join(dupes)}")
         return robots
+
+    @model_validator(mode="after")
+    def _drift_artefacts_of_known_robots(self) -> StationConfig:
+        names = {r.name for r in self.robots}
+        unknown = [a.robot for a in self.quality.drift.artefacts if a.robot not in names]
+        if unknown:
+            raise ValueError(f"quality.drift.artefacts: unknown robot(s) {unknown}")
+        return self
 
 
 def load_station_config(path: str | Path) -> StationConfig:

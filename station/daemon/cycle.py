@@ -25,7 +25,8 @@ from station.config import CycleSection
 from station.daemon.outage import Outage, through_outage
 from station.devices import StationDrivers
 from station.features import Feature, FeatureList
-from station.measurement import measure_feature, not_measured, verdict
+from station.measurement import at_reference, measure_feature, not_measured, verdict
+from station.quality.thermal import Compensation, Temperatures
 
 if TYPE_CHECKING:
     from station.daemon.vision import VisionPool
@@ -165,6 +166,17 @@ async def accept_body(
     return body_id, line
 
 
+async def read_temperatures(plc: LinePlc) -> Temperatures:
+    """Cell air and body temperature from the PLC; both None (uncompensated results, logged)
+    when the PLC does not answer."""
+    try:
+        t = await plc.read_temperatures()
+    except DeviceError as exc:
+        log.warning("no temperatures from the PLC: %s", exc)
+        return Temperatures(None, None)
+    return Temperatures(t.cell_c, t.body_c)
+
+
 async def measure_body(
     station_id: str,
     cycle: int,
@@ -176,16 +188,21 @@ async def measure_body(
     progress: Progress,
     pool: VisionPool | None = None,
     guard: ZoneGuard | None = None,
+    thermal: tuple[Compensation, Temperatures] | None = None,
 ) -> dict[str, Any]:
     """Every feature of the body, the robots concurrently (zones between neighbours held
     through `guard`), their images measured on `pool`; the complete result (every feature
-    present, measured or with its reason)."""
+    present, measured or with its reason). thermal: the compensation and the PLC's
+    temperatures; every feature then states its temperature and, when compensated, is
+    reported at the reference temperature (`station.measurement.at_reference`)."""
     started = utc_now()
     total = len(features.features)
     done = 0
 
     def report(result: dict[str, Any]) -> None:
         nonlocal done
+        if thermal is not None:
+            result.update(at_reference(result, features.by_id[result["id"]], *thermal))
         done += 1
         progress(
             {
@@ -209,6 +226,12 @@ async def measure_body(
         measured.get(f.id) or not_measured(f, f"robot {f.robot} is not in this station")
         for f in features.features
     ]
+    if thermal is not None:
+        results = [
+            r if "temperature" in r else at_reference(r, f, *thermal)
+            for r, f in zip(results, features.features, strict=True)
+        ]
+    temperature = None if thermal is None else thermal[0].statement(thermal[1])
     return {
         "schema": 1,
         "result_id": f"{station_id}-{cycle:06d}-{body_id}",
@@ -219,6 +242,7 @@ async def measure_body(
         "started": started,
         "finished": utc_now(),
         "verdict": verdict(results),
+        "temperature": temperature,
         "features": results,
     }
 
@@ -233,15 +257,20 @@ async def run_cycle(
     progress: Progress,
     body_id_override: str | None = None,
     on_body: Callable[[str], None] | None = None,
+    compensation: Compensation | None = None,
 ) -> tuple[dict[str, Any], int]:
     """`accept_body` then `measure_body` (for the benches; the daemon runs `CycleRun`);
     returns (complete result, PLC body sequence number). The caller commits the result, then
-    reports it to the PLC (`finish_body`)."""
+    reports it to the PLC (`finish_body`). compensation: results at its reference temperature
+    from the PLC's temperatures read once the body is clamped."""
     body_id, line = await accept_body(drivers.plc, cfg, body_id_override)
     if on_body is not None:
         on_body(body_id)
+    thermal = None
+    if compensation is not None:
+        thermal = (compensation, await read_temperatures(drivers.plc))
     result = await measure_body(
-        station_id, cycle, body_id, line.body_seq, features, robots, cfg, progress
+        station_id, cycle, body_id, line.body_seq, features, robots, cfg, progress, thermal=thermal
     )
     return result, line.body_seq
 

@@ -27,12 +27,19 @@ from station.calibration.instruments import Instruments
 from station.calibration.methods import Method
 from station.calibration.procedure import Procedure
 from station.config import CycleSection
-from station.daemon.cycle import Progress, accept_body, finish_body, measure_body
+from station.daemon.cycle import (
+    Progress,
+    accept_body,
+    finish_body,
+    measure_body,
+    read_temperatures,
+)
 from station.daemon.operator import ZenohOperator
 from station.daemon.sequencer import RunFailed
 from station.daemon.vision import VisionPool
 from station.devices import StationDrivers
 from station.features import FeatureList
+from station.quality.thermal import Compensation
 from station.sequencer.guard import ZonePlanFile
 from station.store.calibrations import CalibrationStore, CalibrationStoreError
 from station.store.results import ResultStore
@@ -58,6 +65,7 @@ class CycleRun:
     body_id: str | None = None  # overrides the PLC's id
     vision: VisionPool | None = None  # the images measured there (a thread each without)
     zones: ZonePlanFile | None = None  # the zone interlock and posture order (none: neither)
+    compensation: Compensation | None = None  # results at its reference temperature
 
     @property
     def label(self) -> str:
@@ -75,6 +83,9 @@ class CycleRun:
         try:
             body_id, line = await accept_body(plc, self.cfg, self.body_id)
             self.on_body(body_id)
+            thermal = None
+            if self.compensation is not None:
+                thermal = (self.compensation, await read_temperatures(plc))
             result = await measure_body(
                 self.station_id,
                 self.cycle,
@@ -86,6 +97,7 @@ class CycleRun:
                 self.progress,
                 self.vision,
                 None if self.zones is None else self.zones.guard(),
+                thermal,
             )
             self.results.commit(result["result_id"], result["body_id"], result)
             self.committed(result)

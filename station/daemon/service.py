@@ -61,6 +61,7 @@ from station.daemon.vision import VisionPool
 from station.devices import StationDrivers
 from station.quality.alarms import SpcMonitor
 from station.quality.studies import StudyStore
+from station.quality.thermal import compensation_of
 from station.sdnotify import Notifier
 from station.sequencer.guard import ZonePlanFile, load_zone_plan
 from station.store.calibrations import CalibrationStoreError
@@ -289,6 +290,7 @@ class StationDaemon:
             body_id=command.body_id,
             vision=self.vision,
             zones=self.zones,
+            compensation=compensation_of(self.config.quality.temperature),
         )
         self.sequencer.start(run, State.WAITING_FOR_BODY, f"cycle {cycle}")
         return MeasureReply(cycle=cycle)

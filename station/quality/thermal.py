@@ -15,6 +15,8 @@ from typing import Any
 
 import numpy as np
 
+from station.config import TemperatureSection
+
 # A body temperature outside this range is not a body in a hall: a sensor fault, not compensated.
 PLAUSIBLE_BODY_C = (0.0, 50.0)
 
@@ -75,3 +77,10 @@ class Compensation:
             "expansion_per_c": self.expansion_per_c,
             "fixed_point_w_mm": [float(v) for v in self.fixed_point_w_mm],
         }
+
+
+def compensation_of(section: TemperatureSection) -> Compensation:
+    """The Compensation of a `[quality.temperature]` config section."""
+    return Compensation(
+        section.compensate, section.expansion_per_c, section.fixed_point_w_mm, section.reference_c
+    )
