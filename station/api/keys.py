@@ -7,6 +7,7 @@ from dataclasses import dataclass
 
 ROOT = "station"
 COMMANDS = ("measure", "calibrate", "study", "abort", "ack", "activate", "reset", "status")
+COMMANDS += ("drift-check",)  # issue 17: drift check on the reference artefacts
 TOPICS = ("state", "progress", "prompt")  # declared publishers
 HISTORY_KINDS = ("results", "calibration", "studies")
 HISTORY_SHAPES = {"results": "<body_id>/<result_id>", "calibration": "<robot>/<cal_id>"}
@@ -71,8 +72,18 @@ class StationKeys:
         return f"{self.prefix}/alive"
 
     def alarm(self, kind: str = "*", name: str = "*") -> str:
-        """`station/<id>/alarm/<kind>/<name>`: an alarm (kind `spc`: a control-chart rule)."""
+        """`station/<id>/alarm/<kind>/<name>`: an alarm (kind `spc`: a control-chart rule;
+        kind `drift`: robot `name` drifted since its calibration)."""
         return f"{self.prefix}/alarm/{kind}/{name}"
+
+    @property
+    def drift_check(self) -> str:
+        """`station/<id>/cmd/drift-check`: measure the reference artefacts now."""
+        return self.command("drift-check")
+
+    def drift_alarm(self, robot: str) -> str:
+        """`station/<id>/alarm/drift/<robot>`: the robot needs recalibration."""
+        return self.alarm("drift", robot)
 
     def topic_of(self, key: str) -> str:
         """What a publication key is: "state", "progress", "prompt", "results",

@@ -84,6 +84,13 @@ class StudyCommand(Command):
     body_id: str | None = Field(default=None, pattern=SAFE_KEY_CHUNK)
 
 
+class DriftCheckCommand(Command):
+    """A drift check (docs/quality.md "Drift check"): `robots` (none: every robot with a
+    reference artefact)."""
+
+    robots: list[str] = Field(default_factory=list, max_length=64)
+
+
 class AckCommand(Command):
     run_id: str = Field(max_length=200)
     seq: int = Field(ge=1)
@@ -105,6 +112,7 @@ ACCEPTED_IN: dict[str, frozenset[State]] = {
     "activate": frozenset({State.IDLE}),
     "reset": frozenset({State.FAULT}),
     "status": frozenset(State),
+    "drift-check": frozenset({State.IDLE}),
 }
 """The states each command is accepted in (others: refused naming the state)."""
 
@@ -117,6 +125,7 @@ COMMAND_PAYLOADS: dict[str, type[Command]] = {
     "activate": ActivateCommand,
     "reset": EmptyCommand,
     "status": EmptyCommand,
+    "drift-check": DriftCheckCommand,
 }
 
 
@@ -289,6 +298,39 @@ class SpcAlarm(_Open):
     baseline_n: int
 
 
+class DriftAlarm(_Open):
+    """`alarm/drift/<robot>`: the robot drifted beyond the threshold in `consecutive` checks
+    in a row since its calibration's reference: it needs recalibration (mm)."""
+
+    key: str
+    kind: Literal["drift"]
+    robot: str
+    t: str
+    drift_mm: float
+    threshold_mm: float
+    consecutive: int
+    calibration: str
+    reference_t: str
+    text: str
+
+
+class DriftStatus(_Open):
+    """A robot's last drift check in `status.drift` (mm): `kind` reference (the first after its
+    calibration, drift 0) or check; `ok` false once `consecutive` checks in a row are beyond
+    `threshold_mm` (recalibrate)."""
+
+    t: str
+    kind: Literal["reference", "check"]
+    trigger: str
+    calibration: str
+    drift_mm: float
+    u_mm: float
+    threshold_mm: float
+    beyond: bool
+    ok: bool
+    reference_t: str | None = None
+
+
 # --- replies (beside `"ok": true`) -----------------------------------------------------------
 
 
@@ -338,6 +380,13 @@ class StatusReply(_Open):
     devices_t: str
     calibrations: dict[str, CalibrationSummary | None]
     alarms: list[SpcAlarm] = Field(default_factory=list)  # the newest SPC alarms, oldest first
+    # per robot with a reference artefact: its last drift check (None before the first)
+    drift: dict[str, DriftStatus | None] = Field(default_factory=dict)
+
+
+class DriftCheckReply(_Open):
+    run_id: str
+    robots: list[str]
 
 
 class ErrorReply(_Open):
@@ -355,4 +404,5 @@ REPLIES: dict[str, type[BaseModel]] = {
     "activate": ActivateReply,
     "reset": ResetReply,
     "status": StatusReply,
+    "drift-check": DriftCheckReply,
 }

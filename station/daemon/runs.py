@@ -14,7 +14,7 @@ import asyncio
 import contextlib
 import logging
 import sqlite3
-from collections.abc import Callable
+from collections.abc import Awaitable, Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -66,6 +66,7 @@ class CycleRun:
     vision: VisionPool | None = None  # the images measured there (a thread each without)
     zones: ZonePlanFile | None = None  # the zone interlock and posture order (none: neither)
     compensation: Compensation | None = None  # results at its reference temperature
+    then: Callable[[], Awaitable[str]] | None = None  # after the release (a due drift check)
 
     @property
     def label(self) -> str:
@@ -108,7 +109,8 @@ class CycleRun:
                 async with asyncio.timeout(PLC_READY_TIMEOUT_S):
                     await plc.set_state(StationState.READY)
             raise
-        return f"cycle {self.cycle} done: {result['verdict']}"
+        done = f"cycle {self.cycle} done: {result['verdict']}"
+        return done if self.then is None else done + await self.then()
 
 
 @dataclass
@@ -124,6 +126,7 @@ class CalibrationRun:
     store: CalibrationStore
     on_event: Callable[[dict[str, Any]], None]  # each event of the procedure (progress)
     stored: Callable[[list[str]], None]  # the record is stored: publish the robots' calibration
+    then: Callable[[], Awaitable[str]] | None = None  # after storing (the drift reference)
     procedure: Procedure = field(init=False)
 
     def __post_init__(self) -> None:
@@ -153,4 +156,5 @@ class CalibrationRun:
         except (CalibrationStoreError, ValueError, sqlite3.Error) as exc:
             raise RunFailed(f"{self.label} not stored: {exc}") from None
         self.stored(self.robots)
-        return f"calibration {stored.id} stored"
+        done = f"calibration {stored.id} stored"
+        return done if self.then is None else done + await self.then()

@@ -33,6 +33,10 @@ from station.api.models import (
     CalibrationPublication,
     CalibrationSummary,
     Command,
+    DriftAlarm,
+    DriftCheckCommand,
+    DriftCheckReply,
+    DriftStatus,
     EmptyCommand,
     MeasureCommand,
     MeasureReply,
@@ -51,15 +55,18 @@ from station.calibration.errors import CalibrationError
 from station.calibration.methods import method
 from station.clock import utc_now
 from station.config import ConfigError, StationConfig
+from station.daemon.drift import DriftRun
 from station.daemon.history import calibration_history, results_history, studies_history
 from station.daemon.operator import ZenohOperator
 from station.daemon.runs import CalibrationRun, CycleRun
-from station.daemon.sequencer import Sequencer
+from station.daemon.sequencer import RunFailed, Sequencer
 from station.daemon.study import StudyRun
 from station.daemon.supervisor import LoopWatchdog, Supervisor
 from station.daemon.vision import VisionPool
 from station.devices import StationDrivers
 from station.quality.alarms import SpcMonitor
+from station.quality.drift import DriftSettings
+from station.quality.drift_monitor import DriftMonitor
 from station.quality.studies import StudyStore
 from station.quality.thermal import compensation_of
 from station.sdnotify import Notifier
@@ -118,6 +125,14 @@ class StationDaemon:
         )
         self._alarms: deque[SpcAlarm] = deque(maxlen=q.alarms_kept)
         self.studies = StudyStore(self.results.path.parent / "studies")
+        # drift checks on the reference artefacts (issue 17): the monitor and the schedule
+        dq = q.drift
+        self.drift = DriftMonitor(
+            self.results.path.parent, DriftSettings(dq.threshold_mm, dq.consecutive)
+        )
+        self._drift_bodies = 0  # results committed since the last scheduled check
+        self._drift_last_mono: float | None = None  # when the last check ended (loop time)
+        self._drift_pending: set[str] = set()  # robots whose calibration wants a reference
         # The `status` reply, read on Zenoh threads: rebuilt whole on the loop whenever what it
         # shows changes (and with fresh device health every DEVICE_HEALTH_REFRESH_S).
         self._status: StatusReply | None = None
@@ -131,6 +146,7 @@ class StationDaemon:
         table("ack", self._ack)
         table("activate", self._activate)
         table("reset", self._reset)
+        table("drift-check", self._drift_check)
 
     def _zone_plan(self) -> ZonePlanFile | None:
         """The config's zone plan, checked against the features' postures (ConfigError)."""
@@ -169,6 +185,7 @@ class StationDaemon:
         zfile = self.config_path.parent / z.config_file if z.config_file else None
         self.session = open_session(connect=self.connect or z.connect, config_file=zfile)
         self._refresh_active_calibrations()
+        self._drift_last_mono = loop.time()  # the hours of the drift schedule count from here
         self.api = StationApi(
             self.session,
             self.id,
@@ -239,6 +256,7 @@ class StationDaemon:
             devices_t=devices_t,
             calibrations=self._active_calibrations,
             alarms=list(self._alarms),
+            drift=self._drift_status(),
         )
         self._status, self._status_payload = status, status.model_dump(mode="json")
 
@@ -291,6 +309,7 @@ class StationDaemon:
             vision=self.vision,
             zones=self.zones,
             compensation=compensation_of(self.config.quality.temperature),
+            then=self._drift_if_due,
         )
         self.sequencer.start(run, State.WAITING_FOR_BODY, f"cycle {cycle}")
         return MeasureReply(cycle=cycle)
@@ -298,6 +317,7 @@ class StationDaemon:
     def _result_committed(self, result: dict[str, Any]) -> None:
         """Publish the result (the outbox), then its SPC alarms (kept in the status)."""
         self.supervisor.flush_outbox()
+        self._drift_bodies += 1
         try:
             alarms = self.spc.update(result)
         except (ValueError, OSError) as exc:  # SPC must never fail a committed cycle
@@ -375,12 +395,14 @@ class StationDaemon:
                 self.keys.progress, CalibrationProgress(kind="calibration", run_id=run_id, event=e)
             ),
             stored=self._calibration_stored,
+            then=self._drift_if_due,
         )
         self.sequencer.start(run, State.CALIBRATING, f"{command.method} {','.join(command.robots)}")
         return CalibrateReply(run_id=run_id)
 
     def _calibration_stored(self, robots: list[str]) -> None:
         self._refresh_active_calibrations()
+        self._drift_pending.update(robots)
         for robot in robots:
             summary = self._active_calibrations[robot]
             self._publish(
@@ -402,6 +424,7 @@ class StationDaemon:
         except CalibrationStoreError as exc:
             raise ValueError(f"calibration_id: {exc}") from None
         self._refresh_active_calibrations()
+        self._drift_pending.add(command.robot)
         summary = self._active_calibrations[command.robot]
         self._publish(
             self.keys.calibration(command.robot),
@@ -426,3 +449,105 @@ class StationDaemon:
         self.sequencer.fault_devices = ()
         self.sequencer.to(State.IDLE, f"reset (was: {cleared})")
         return ResetReply(cleared=cleared)
+
+    # --- drift checks (issue 17: docs/quality.md "Drift check") ---------------------------------
+
+    def _drift_robots(self) -> list[str]:
+        return [a.robot for a in self.config.quality.drift.artefacts]
+
+    def _drift_status(self) -> dict[str, DriftStatus | None]:
+        out: dict[str, DriftStatus | None] = {}
+        for robot in self._drift_robots():
+            last = self.drift.last(robot)
+            out[robot] = (
+                None
+                if last is None
+                else DriftStatus.model_validate({k: last.get(k) for k in DriftStatus.model_fields})
+            )
+        return out
+
+    def _drift_check(self, command: DriftCheckCommand) -> DriftCheckReply:
+        known = self._drift_robots()
+        unknown = [r for r in command.robots if r not in known]
+        if unknown:
+            raise ValueError(
+                f"robots: {unknown} have no reference artefact ([quality.drift] artefacts: {known})"
+            )
+        if not known:
+            raise ValueError("robots: no reference artefact in [quality.drift] artefacts")
+        return self._start_drift(command.robots or known, "command")
+
+    def _drift_run(self, robots: list[str], trigger: str) -> DriftRun:
+        dq = self.config.quality.drift
+        run_id = f"drift-{utc_now().replace(':', '').replace('.', '')}"
+        self._drift_pending.difference_update(robots)
+        self._drift_bodies = 0
+        self._drift_last_mono = asyncio.get_running_loop().time()
+        return DriftRun(
+            run_id,
+            robots,
+            self._robot_setups(),
+            {a.robot: a for a in dq.artefacts},
+            {r: self.features.for_robot(r)[0].posture for r in robots},
+            dq.repeats,
+            self.config.cycle,
+            self.drift,
+            trigger,
+            self._drift_checked,
+        )
+
+    def _start_drift(self, robots: list[str], trigger: str) -> DriftCheckReply:
+        run = self._drift_run(robots, trigger)
+        self.run_id = run.run_id
+        self.sequencer.start(run, State.MEASURING, f"drift check {run.run_id} ({trigger})")
+        return DriftCheckReply(run_id=run.run_id, robots=robots)
+
+    def _drift_checked(self, check: dict[str, Any], alarm: bool) -> None:
+        """A robot's check is stored: status, and its alarm when it raises one."""
+        self._refresh_status()
+        if not alarm:
+            return
+        robot = check["robot"]
+        payload = DriftAlarm(
+            key=self.keys.drift_alarm(robot),
+            kind="drift",
+            robot=robot,
+            t=check["t"],
+            drift_mm=check["drift_mm"],
+            threshold_mm=check["threshold_mm"],
+            consecutive=check["consecutive"],
+            calibration=check["calibration"],
+            reference_t=check["reference_t"],
+            text=(
+                f"robot {robot} needs recalibration: drift {check['drift_mm']:.3f} mm beyond "
+                f"{check['threshold_mm']:g} mm in {check['consecutive']} checks in a row "
+                f"since the reference of {check['calibration']} ({check['reference_t']})"
+            ),
+        )
+        self._publish(payload.key, payload)
+        log.warning("%s", payload.text)
+
+    async def _drift_if_due(self) -> str:
+        """At the end of a cycle or a calibration (still in its state, so a client waiting for
+        idle finds the station free): the drift check that is due, if any: a robot's new
+        calibration wants its reference, or the schedule ([quality.drift] every_bodies /
+        every_h) has come. Returns what it adds to the run's idle reason; a check that fails
+        is logged and reported there, never failing the run."""
+        dq = self.config.quality.drift
+        known = self._drift_robots()
+        pending = [r for r in known if r in self._drift_pending]
+        now = asyncio.get_running_loop().time()
+        by_bodies = bool(dq.every_bodies) and self._drift_bodies >= dq.every_bodies
+        since = self._drift_last_mono
+        by_hours = bool(dq.every_h) and since is not None and now - since >= 3600.0 * dq.every_h
+        if pending:
+            robots, trigger = pending, "calibration"
+        elif known and (by_bodies or by_hours):
+            robots, trigger = known, "schedule"
+        else:
+            return ""
+        try:
+            return "; " + await self._drift_run(robots, trigger).run()
+        except RunFailed as exc:
+            log.error("%s", exc)
+            return f"; {exc}"

@@ -14,7 +14,10 @@ log = logging.getLogger(__name__)
 
 
 TRANSITIONS: dict[State, frozenset[State]] = {
-    State.IDLE: frozenset({State.WAITING_FOR_BODY, State.CALIBRATING, State.FAULT, State.STOPPING}),
+    # idle -> measuring: a drift check on the reference artefacts (cmd/drift-check), no body
+    State.IDLE: frozenset(
+        {State.WAITING_FOR_BODY, State.MEASURING, State.CALIBRATING, State.FAULT, State.STOPPING}
+    ),
     State.WAITING_FOR_BODY: frozenset(
         {State.MEASURING, State.IDLE, State.ABORTING, State.FAULT, State.STOPPING}
     ),

@@ -24,7 +24,7 @@ PUBLICATIONS: dict[str, tuple[type[BaseModel], ...]] = {
     K.prompt: (models.PromptPublication,),
     K.results("<body_id>"): (),  # "the result (below)": the JSON block, checked on its own
     K.calibration("<robot>"): (models.CalibrationPublication,),
-    K.alarm("<kind>", "<name>"): (models.SpcAlarm,),
+    K.alarm("<kind>", "<name>"): (models.SpcAlarm, models.DriftAlarm),
 }
 
 

@@ -43,7 +43,8 @@ def test_a_measurement_cycle_and_an_abort():
     sm.to(State.ABORTING)
     sm.to(State.IDLE)
     with pytest.raises(IllegalTransition):
-        sm.to(State.MEASURING)
+        sm.to(State.ABORTING)
+    sm.to(State.MEASURING, "drift check")  # the reference artefacts: no body to wait for
 
 
 def test_the_command_table_covers_the_api_and_names_states(offline_daemon):
