@@ -146,6 +146,10 @@ def status_text(status: Mapping[str, Any], station: str) -> str:
     if alarms:
         lines.append(f"SPC alarms (newest {len(alarms)}, newest last):")
         lines += [f"  {alarm_text(a)}" for a in alarms]
+    drift = status.get("drift") or {}
+    if drift:
+        lines.append("drift checks (last per robot):")
+        lines += [f"  {drift_line(r, c)}" for r, c in sorted(drift.items())]
     return "\n".join(lines)
 
 
@@ -229,3 +233,16 @@ def _mm(value: Any, signed: bool = True) -> str:
     if value is None:
         return "-"
     return f"{float(value):+.3f}" if signed else f"{float(value):.3f}"
+
+
+def drift_line(robot: str, check: Mapping[str, Any] | None) -> str:
+    """`r1  check 2026-…  drift 0.012 ± 0.004 mm  threshold 0.06 mm  ok`."""
+    if check is None:
+        return f"{robot}  no drift check yet"
+    verdict = "ok" if check.get("ok") else "RECALIBRATE"
+    beyond = " (beyond)" if check.get("beyond") else ""
+    return (
+        f"{robot}  {check.get('kind')} {check.get('t')}  drift {float(check['drift_mm']):.3f}"
+        f" ± {float(check['u_mm']):.3f} mm{beyond}  threshold {float(check['threshold_mm']):g}"
+        f" mm  {verdict}"
+    )

@@ -7,9 +7,9 @@ import os
 import sys
 from collections.abc import Sequence
 
-from station.cli import calib, check_config, live, ops, quality, robot
+from station.cli import calib, check_config, drift, live, ops, quality, robot
 
-SUBCOMMAND_MODULES = (check_config, robot, calib, ops, live, quality)
+SUBCOMMAND_MODULES = (check_config, robot, calib, ops, live, quality, drift)
 
 
 def build_parser() -> argparse.ArgumentParser:

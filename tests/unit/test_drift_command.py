@@ -38,3 +38,24 @@ def test_a_check_without_calibrations_ends_in_idle_naming_the_robots(offline_dae
     assert "r1: " in reason
     assert "r3: " in reason
     assert offline_daemon.status().drift == {"r1": None, "r2": None, "r3": None, "r4": None}
+
+
+def test_status_text_shows_the_last_check_per_robot():
+    from station.cli.render import status_text
+
+    check = {
+        "t": "2026-12-16T19:00:00.000Z",
+        "kind": "check",
+        "trigger": "schedule",
+        "calibration": "posture#3",
+        "drift_mm": 0.083,
+        "u_mm": 0.006,
+        "threshold_mm": 0.06,
+        "beyond": True,
+        "ok": False,
+        "reference_t": "2026-12-16T07:00:00.000Z",
+    }
+    text = status_text({"state": "idle", "drift": {"r1": check, "r2": None}}, "sim1")
+    assert "r1  check 2026-12-16T19:00:00.000Z  drift 0.083 ± 0.006 mm (beyond)" in text
+    assert "threshold 0.06 mm  RECALIBRATE" in text
+    assert "r2  no drift check yet" in text
