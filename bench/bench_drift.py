@@ -10,7 +10,8 @@ drift check is the reference, then three scenarios, each with a fresh reference:
   reference, the clock held: the checks until the alarm (at most `--max-checks`);
 - thermal: the realistic world's shift after the calibration: the clock advanced by `--dt-h`
   between checks for `--hours` (arm warm-up 3 K with τ 1 h, cell +0.25 K/h, link growth and
-  zero drift as config/sim/world.toml has them): the drift over time and when it alarms.
+  zero drift as config/sim/world.toml has them): the drift over time and when it alarms. Each
+  robot is calibrated at `--calibrate-at-h` of the shift (0: the arms cold; 3: nearly warm).
 Settings from config/station.toml [quality.drift] (threshold, consecutive, repeats).
 
     .venv/bin/python -m bench.bench_drift --json var/bench/drift.json
@@ -164,6 +165,9 @@ async def run(args: Any) -> tuple[dict[str, float], dict[str, Any]]:
         settings = DriftSettings(dq.threshold_mm, dq.consecutive)
         methods = {r.name: r.calibration_method for r in st.config.robots}
         for robot in args.robots:
+            # each robot calibrated at the same hour of the shift (the scenarios before it
+            # moved the clock on): the arms' warm-up then runs from that hour
+            st.cell.world.clock_s = 3600.0 * args.calibrate_at_h
             _, wall = await st.calibrate(methods[robot], [robot])
             c = Checker(st, robot, settings, tmp)
             out = {"method": methods[robot], "calibration_wall_s": wall}
@@ -191,6 +195,7 @@ async def run(args: Any) -> tuple[dict[str, float], dict[str, Any]]:
             "max_checks": args.max_checks,
             "hours": args.hours,
             "dt_h": args.dt_h,
+            "calibrate_at_h": args.calibrate_at_h,
         }
     return figures, detail
 
@@ -203,6 +208,9 @@ def main() -> None:
     p.add_argument("--max-checks", type=int, default=5, help="checks to find the step (5)")
     p.add_argument("--hours", type=float, default=8.0, help="shift after the calibration (8)")
     p.add_argument("--dt-h", type=float, default=0.5, help="hours between thermal checks")
+    p.add_argument(
+        "--calibrate-at-h", type=float, default=0.0, help="hour of the shift (0: arms cold)"
+    )
     p.add_argument("--time-scale", type=float, default=0.001)
     args = p.parse_args()
     args.robots = args.robots.split(",")

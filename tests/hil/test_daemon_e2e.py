@@ -64,7 +64,7 @@ def test_calibrate_then_measure_gives_a_complete_result(stack):
     assert result["verdict"] in ("NOK", "INCOMPLETE")
     ((_, calib),) = stack.history("calibration", "r1/**")
     parse_payload(CalibrationHistoryEntry, calib)
-    assert len(calib["data"]["postures"]) == 17
+    assert len(calib["data"]["postures"]) == 17 + 1  # its features, and the drift check (900)
 
 
 @pytest.mark.parametrize(
