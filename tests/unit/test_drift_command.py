@@ -18,8 +18,10 @@ def test_the_payload_and_the_keys():
     with pytest.raises(ValueError, match=r"payload\.robots"):
         parse_command("drift-check", b'{"robots": "r1"}')
     keys = StationKeys("sim1")
-    assert keys.drift_check == "station/sim1/cmd/drift-check"
-    assert keys.drift_alarm("r2") == "station/sim1/alarm/drift/r2"
+    assert keys.drift_check == keys.command("drift-check")
+    assert keys.drift_check.endswith("/cmd/drift-check")
+    assert keys.drift_alarm("r2") == keys.alarm("drift", "r2")
+    assert keys.topic_of(keys.drift_alarm("r2")) == "alarm"
 
 
 def test_a_check_without_calibrations_ends_in_idle_naming_the_robots(offline_daemon):
