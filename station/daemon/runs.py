@@ -66,7 +66,7 @@ class CycleRun:
     vision: VisionPool | None = None  # the images measured there (a thread each without)
     zones: ZonePlanFile | None = None  # the zone interlock and posture order (none: neither)
     compensation: Compensation | None = None  # results at its reference temperature
-    then: Callable[[], Awaitable[str]] | None = None  # after the release (a due drift check)
+    then: Callable[[], Awaitable[None]] | None = None  # after the release (a due drift check)
 
     @property
     def label(self) -> str:
@@ -109,8 +109,9 @@ class CycleRun:
                 async with asyncio.timeout(PLC_READY_TIMEOUT_S):
                     await plc.set_state(StationState.READY)
             raise
-        done = f"cycle {self.cycle} done: {result['verdict']}"
-        return done if self.then is None else done + await self.then()
+        if self.then is not None:
+            await self.then()
+        return f"cycle {self.cycle} done: {result['verdict']}"
 
 
 @dataclass
@@ -126,7 +127,7 @@ class CalibrationRun:
     store: CalibrationStore
     on_event: Callable[[dict[str, Any]], None]  # each event of the procedure (progress)
     stored: Callable[[list[str]], None]  # the record is stored: publish the robots' calibration
-    then: Callable[[], Awaitable[str]] | None = None  # after storing (the drift reference)
+    then: Callable[[], Awaitable[None]] | None = None  # after storing (the drift reference)
     procedure: Procedure = field(init=False)
 
     def __post_init__(self) -> None:
@@ -156,5 +157,6 @@ class CalibrationRun:
         except (CalibrationStoreError, ValueError, sqlite3.Error) as exc:
             raise RunFailed(f"{self.label} not stored: {exc}") from None
         self.stored(self.robots)
-        done = f"calibration {stored.id} stored"
-        return done if self.then is None else done + await self.then()
+        if self.then is not None:
+            await self.then()
+        return f"calibration {stored.id} stored"

@@ -527,12 +527,12 @@ class StationDaemon:
         self._publish(payload.key, payload)
         log.warning("%s", payload.text)
 
-    async def _drift_if_due(self) -> str:
+    async def _drift_if_due(self) -> None:
         """At the end of a cycle or a calibration (still in its state, so a client waiting for
         idle finds the station free): the drift check that is due, if any: a robot's new
         calibration wants its reference, or the schedule ([quality.drift] every_bodies /
-        every_h) has come. Returns what it adds to the run's idle reason; a check that fails
-        is logged and reported there, never failing the run."""
+        every_h) has come. Its outcome goes to `status.drift` and the log, never into the run's
+        idle reason; a check that fails is logged, never failing the run."""
         dq = self.config.quality.drift
         known = self._drift_robots()
         pending = [r for r in known if r in self._drift_pending]
@@ -545,9 +545,8 @@ class StationDaemon:
         elif known and (by_bodies or by_hours):
             robots, trigger = known, "schedule"
         else:
-            return ""
+            return
         try:
-            return "; " + await self._drift_run(robots, trigger).run()
+            log.info("%s", await self._drift_run(robots, trigger).run())
         except RunFailed as exc:
             log.error("%s", exc)
-            return f"; {exc}"
