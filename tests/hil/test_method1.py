@@ -37,8 +37,9 @@ POSTURES = [1, 9, 17]
 
 
 def cell_data(station: Station, postures: list[int]) -> CellData:
-    """The station's cell with `postures` as ROBOT's measuring postures (a short run)."""
-    return dataclasses.replace(station.cell, postures={ROBOT: postures})
+    """The station's cell with `postures` as ROBOT's only posed postures (a short run: no
+    drift-check posture either)."""
+    return dataclasses.replace(station.cell, postures={ROBOT: postures}, drift_postures={})
 
 
 def test_method1_recovers_the_true_sensor_pose_of_every_posture(sim_station):
