@@ -17,6 +17,7 @@ from typing import Any
 
 import numpy as np
 
+from station.quality.alarms import calibration_key
 from station.quality.drift import Centre, DriftSettings, alarm_due, drift, flagged
 
 DRIFT_FILE = "drift.json"
@@ -25,10 +26,9 @@ CHECKS_KEPT = 500  # per robot, newest kept
 
 
 def calibration_of(calibration: Mapping[str, Any] | None) -> str:
-    """`posture#3`: the calibration a check was measured with (`none` without one)."""
-    if not isinstance(calibration, Mapping):
-        return "none"
-    return f"{calibration.get('method')}#{calibration.get('id')}"
+    """`posture#3`: the calibration a check was measured with (`none` without one), named as
+    the SPC names a feature's (`station.quality.alarms.calibration_key`)."""
+    return calibration_key({"calibration": calibration})
 
 
 class DriftMonitor:
