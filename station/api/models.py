@@ -147,6 +147,16 @@ class PostureTiming(_Open):
     joints: float
     capture: float
     vision: float
+    uncertainty: float | None = None  # U95 of the feature (issue 17)
+
+
+class FeatureUncertainty(_Open):
+    """The terms of a feature's U95 (issue 17; docs/quality.md "Uncertainty"), mm."""
+
+    along: Literal["3D", "normal"]
+    u_calibration_robot_mm: float
+    u_sensor_mm: float
+    lacks: list[str]
 
 
 class FeatureResult(_Open):
@@ -170,6 +180,10 @@ class FeatureResult(_Open):
     quality: dict[str, Any] | None
     joints_deg: list[float] | None = None
     timing_ms: PostureTiming | None = None
+    # issue 17: expanded uncertainty (95 %), mm: 3D for holes, along the normal for surface
+    # points; `uncertainty` its terms and what it lacks (docs/quality.md "Uncertainty")
+    U95_mm: float | None = None
+    uncertainty: FeatureUncertainty | None = None
     # results at 20 °C (issue 17 item 5): the temperature statement; the point as measured
     # at the body's temperature when measured_w_mm is the compensated one
     temperature: TemperatureStatement | None = None
@@ -245,6 +259,7 @@ class PromptPublication(_Open):
     points: int | None
     attempt: int
     redo_reason: str | None
+    picture: str | None = None  # the step's drawing: station/hmi/static/pictures/<picture>.svg
 
 
 class CalibrationSummary(_Open):
