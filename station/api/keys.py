@@ -6,8 +6,10 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 ROOT = "station"
-COMMANDS = ("measure", "calibrate", "study", "abort", "ack", "activate", "reset", "status")
-COMMANDS += ("drift-check",)  # issue 17: drift check on the reference artefacts
+COMMANDS = (
+    *("measure", "calibrate", "study", "abort", "ack", "activate", "reset", "status"),
+    "drift-check",  # the drift check on the reference artefacts (docs/quality.md)
+)
 TOPICS = ("state", "progress", "prompt")  # declared publishers
 HISTORY_KINDS = ("results", "calibration", "studies")
 HISTORY_SHAPES = {"results": "<body_id>/<result_id>", "calibration": "<robot>/<cal_id>"}

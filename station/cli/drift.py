@@ -22,7 +22,9 @@ def robot_list(text: str) -> list[str]:
     return [key_chunk(part) for part in text.split(",")]
 
 
-def _follow(client: StationClient, events: queue.Queue, run_id: str, timeout_s: float) -> str:
+def _follow(
+    client: StationClient, events: queue.Queue[tuple[str, str]], run_id: str, timeout_s: float
+) -> str:
     """The idle reason once the drift run has ended (StationError if it ends otherwise)."""
     deadline = time.monotonic() + timeout_s
     started = False

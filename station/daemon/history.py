@@ -26,8 +26,9 @@ class Page:
 
 def page_of(parameters: Mapping[str, str]) -> Page:
     """The page a selector's parameters ask for (`limit`, `before`; others are refused):
-    ValueError naming the parameter."""
-    unknown = sorted(set(parameters) - {"limit", "before"})
+    ValueError naming the parameter. Parameters starting with `_` are Zenoh's own (`_anyke`,
+    which a querier accepting replies on any key sends; `_time`) and are not ours to judge."""
+    unknown = sorted(k for k in set(parameters) - {"limit", "before"} if not k.startswith("_"))
     if unknown:
         raise ValueError(f"history/results: unknown parameter {unknown[0]!r} (limit, before)")
     text = parameters.get("limit")

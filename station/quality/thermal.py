@@ -63,7 +63,7 @@ class Compensation:
     def to_reference(self, p_w_mm: np.ndarray, body_c: float) -> np.ndarray:
         """A point (or N×3 points) measured at body_c, at the reference temperature (W, mm)."""
         c = np.asarray(self.fixed_point_w_mm, float)
-        return c + (np.asarray(p_w_mm, float) - c) / self.scale(body_c)
+        return np.asarray(c + (np.asarray(p_w_mm, float) - c) / self.scale(body_c))
 
     def statement(self, t: Temperatures) -> dict[str, Any]:
         """The temperature block every result carries (JSON-ready)."""

@@ -67,6 +67,11 @@ def test_bad_parameters_are_refused_by_name(params, message):
         page_of(params)
 
 
+def test_zenohs_own_parameters_are_left_to_zenoh():
+    # `_anyke`: sent by a querier that accepts replies on any key (stationctl's history get)
+    assert page_of({"_anyke": "", "limit": "5"}) == Page(limit=5)
+
+
 def test_a_cursor_that_is_not_stored_is_refused(store):
     with pytest.raises(ValueError, match="parameter before: no stored result 'nope'"):
         results_history(store, "**", Page(before="nope"))
