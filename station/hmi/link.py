@@ -96,6 +96,7 @@ class StationLink:
             "devices": {},
             "devices_t": None,
             "calibrations": {},
+            "drift": {},
             "alarms": [],
             "link": "connecting",
         }
@@ -210,6 +211,7 @@ class StationLink:
             for name, h in (status.get("devices") or {}).items()
         }
         calibrations = status.get("calibrations") or {}
+        drift = status.get("drift") or {}
         events = []
         with self._lock:
             p = self.picture
@@ -220,6 +222,9 @@ class StationLink:
             if calibrations != p["calibrations"]:
                 p["calibrations"] = calibrations
                 events.append(("calibrations", calibrations))
+            if drift != p["drift"]:
+                p["drift"] = drift
+                events.append(("drift", drift))
             if p["state"] is None:  # no state publication seen yet: start from the status
                 p["state"], p["reason"] = status.get("state"), status.get("reason")
                 p["prompt"] = status.get("prompt")

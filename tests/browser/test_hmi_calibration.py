@@ -76,6 +76,11 @@ def test_engineer_calibrates_r1_acknowledging_every_prompt_then_measures(station
     expect(page.locator('#calibrations tr[data-robot="r1"] td').nth(1)).to_have_text(
         str(after["id"])
     )
+    # the calibration run ends with the reference drift check of r1's plate: the drift column
+    drift = status["drift"]["r1"]
+    assert drift is not None, status["drift"]
+    assert drift["kind"] == "reference", drift
+    expect(page.locator('#calibrations td[data-drift="r1"]')).to_have_text("ref")
     assert acked, "no prompt expected an acknowledgement"
     assert acked == sorted(set(acked))
     # every prompt (acknowledged or answered by the arm) names a picture this HMI ships

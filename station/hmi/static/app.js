@@ -314,6 +314,18 @@ function renderDevices() {
   }));
 }
 
+function driftCell(robot) {
+  // the robot's last drift check on its reference artefact (status.drift, docs/quality.md)
+  const d = (picture.drift || {})[robot];
+  if (!d) return el("td", { "data-drift": robot, title: "no drift check since start" }, "–");
+  const text = d.kind === "reference" ? "ref" : `${d.drift_mm.toFixed(3)} mm`;
+  const title = `${d.kind} ${age(d.t)} ago (${d.trigger}): drift ${d.drift_mm.toFixed(3)}` +
+    ` ± ${d.u_mm.toFixed(3)} mm, threshold ${d.threshold_mm.toFixed(3)} mm` +
+    (d.ok ? "" : " — recalibrate");
+  return el("td", { "data-drift": robot, class: d.ok ? (d.beyond ? "drift-warn" : "") :
+    "drift-bad", title }, d.ok ? text : `${text} recal.`);
+}
+
 function renderCalibrations() {
   const tbody = document.querySelector("#calibrations tbody");
   const robots = Object.keys(picture.calibrations).sort();
@@ -321,9 +333,7 @@ function renderCalibrations() {
     const c = picture.calibrations[r];
     return el("tr", { class: c ? "good" : "bad", "data-robot": r }, el("td", {}, r),
       el("td", {}, c ? String(c.id) : "none"), el("td", {}, c ? c.method : "–"),
-      el("td", {}, c ? age(c.created_utc) : "–"),
-      el("td", { title: "drift checks are not published by the daemon yet" },
-        c && c.drift_check ? String(c.drift_check) : "n/a"));
+      el("td", {}, c ? age(c.created_utc) : "–"), driftCell(r));
   }));
   const sel = $("act-robot");
   if (sel && sel.options.length !== robots.length) {
@@ -401,6 +411,9 @@ function onEvent(type, ev) {
   } else if (type === "calibrations") {
     picture.calibrations = d;
     renderCalibrations();
+  } else if (type === "drift") {
+    picture.drift = d;
+    renderCalibrations();
   } else if (type === "devices") {
     picture.devices = d.devices;
     renderDevices();
@@ -423,7 +436,7 @@ function connect() {
     document.body.dataset.ready = "1";
   });
   for (const t of ["state", "prompt", "progress", "result", "calibration", "calibrations",
-    "devices", "alarm", "link"]) {
+    "drift", "devices", "alarm", "link"]) {
     es.addEventListener(t, (e) => onEvent(t, JSON.parse(e.data)));
   }
   es.onerror = () => {
