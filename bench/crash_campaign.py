@@ -120,6 +120,8 @@ class Campaign:
         s = self.wait("idle or fault", settled)
         if s["state"] == "idle":
             return "idle"
+        if "latched at the line PLC" in s["reason"]:
+            self.figures["plc_fault_reported_at_restart"] += 1
         how = "reset"
         if "line_plc" in s["reason"] and "device error" in s["reason"]:
             self.control({"device": "plc", "fault": "fault_code", "on": 0})
@@ -137,6 +139,10 @@ class Campaign:
 
         def accepted() -> dict[str, Any] | None:
             reply = self.stack.query("measure", timeout=2.0)
+            if reply and not reply["ok"] and "latched at the line PLC" in reply["error"]:
+                self.figures["measure_refused_plc_fault"] += 1  # seen after the idle check
+                self.back_to_idle()
+                return None
             if reply and not reply["ok"] and "not connected" not in reply["error"]:
                 raise RuntimeError(f"measure refused: {reply}")
             return reply if reply and reply["ok"] else None  # the PLC reconnects meanwhile

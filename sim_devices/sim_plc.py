@@ -240,8 +240,11 @@ class SimLinePlc:
         await self.modbus.stop()
 
     def inject_fault(self, code: int) -> None:
-        """Fault: PLC_FAULT = code (0 clears it)."""
+        """Fault: PLC_FAULT = code (0 clears it, as the line does; the station heartbeat
+        watchdog starts over from then, as a PLC's timer does on a fault reset)."""
         self.logic.fault_code = code
+        if not code:
+            self.logic.station_hb_changed = time.monotonic()
 
     def _emit(self, events: list[BodyEvent]) -> None:
         for event in events:

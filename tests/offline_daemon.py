@@ -11,8 +11,11 @@ from station.daemon.service import StationDaemon
 CONFIG = Path(__file__).resolve().parents[1] / "config"
 
 
-def offline_daemon_in(tmp_path: Path, connect: list[str] | None = None) -> StationDaemon:
-    """A daemon on a copy of the station config whose endpoints lead nowhere (never connected)."""
+def offline_daemon_in(
+    tmp_path: Path, connect: list[str] | None = None, plc_port: int | None = None
+) -> StationDaemon:
+    """A daemon on a copy of the station config whose endpoints lead nowhere (never connected),
+    but for the line PLC when `plc_port` is given (127.0.0.1:plc_port)."""
     shutil.copytree(CONFIG, tmp_path / "config")
     tcp = {"host": "127.0.0.1", "port": 9}
     robots = {
@@ -24,7 +27,8 @@ def offline_daemon_in(tmp_path: Path, connect: list[str] | None = None) -> Stati
         for i in range(1, 5)
     }
     endpoints = {"schema": 1, "tracker": {"url": "/nonexistent"}, "arm": {"url": "/nonexistent"}}
-    endpoints |= {"plc": tcp, "robots": robots}
+    plc = tcp if plc_port is None else {"host": "127.0.0.1", "port": plc_port}
+    endpoints |= {"plc": plc, "robots": robots}
     (tmp_path / "var" / "sim1").mkdir(parents=True)
     (tmp_path / "var" / "sim1" / "endpoints.json").write_text(json.dumps(endpoints))
     return StationDaemon(tmp_path / "config" / "station.toml", connect)

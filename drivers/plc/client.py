@@ -2,7 +2,9 @@
 
 Station side of one body: set READY, `wait_for_body` (present, clamped, VIN valid), set BUSY,
 measure, `report_result` (DONE + RESULT + RESULT_SEQ in one write), `wait_released`, READY.
-A PLC fault raises DeviceReportedError with the fault code.
+A PLC fault raises DeviceReportedError with the fault code in the waits. The PLC block is read as
+part of every (re)connect and then with every heartbeat, so `fault` (the PLC's latched fault
+register, also in the health's `extra["plc_fault"]`) is known before the link counts as up.
 """
 
 from __future__ import annotations
@@ -48,22 +50,56 @@ class ModbusLinePlc(ModbusTcpDevice):
     def __init__(self, config: PlcConfig) -> None:
         super().__init__(config.name, config.modbus)
         self.config = config
+        self._fault: int | None = None  # PLC_FAULT as last read on this link (None: not yet)
+
+    @property
+    def fault(self) -> tuple[int, str] | None:
+        """(PLC_FAULT, its meaning) while connected and the PLC reports a fault, else None."""
+        if not self.connected or not self._fault:
+            return None
+        return self._fault, fault_text(self._fault)
+
+    async def _open(self) -> None:
+        """Connect, then read the PLC block once (its fault register before the link is up)."""
+        self._observe(None)
+        await super()._open()
+        what = "read PLC block on connect"
+        reply = await self._call(
+            what,
+            lambda c: c.read_holding_registers(
+                PLC_ADDRESS, count=PLC_COUNT, device_id=self.modbus.device_id
+            ),
+        )
+        self._parse(list(reply.registers))
 
     async def read_line(self) -> LineStatus:
         """The PLC block; ProtocolError on a malformed block (e.g. an invalid VIN), StaleData
         when the PLC heartbeat stopped changing."""
         registers = await self._read(PLC_ADDRESS, PLC_COUNT, "read PLC block")
-        try:
-            status = LineStatus.from_registers(registers)
-        except RegisterMapError as exc:
-            self._health.error("protocol_errors", str(exc))
-            raise ProtocolError(self.name, f"PLC block: {exc}") from exc
+        status = self._parse(registers)
         try:
             self._check_peer_heartbeat(status.plc_heartbeat, "PLC")
         except StaleData as exc:
             self._health.error("stale_data", str(exc))
             raise
         return status
+
+    def _parse(self, registers: list[int]) -> LineStatus:
+        try:
+            status = LineStatus.from_registers(registers)
+        except RegisterMapError as exc:
+            self._health.error("protocol_errors", str(exc))
+            raise ProtocolError(self.name, f"PLC block: {exc}") from exc
+        self._observe(status.fault_code)
+        return status
+
+    def _observe(self, code: int | None) -> None:
+        if code != self._fault:
+            if code:
+                self._health.error("device_errors", f"PLC fault {code}: {fault_text(code)}")
+            self._fault = code
+        plc_fault = {"code": code, "text": fault_text(code)} if code else None
+        self._health.extra["plc_fault"] = plc_fault
 
     async def set_state(self, state: StationState) -> None:
         await self._write(STATION_STATE_ADDRESS, [int(state)], f"set state {state.name}")
@@ -97,7 +133,6 @@ class ModbusLinePlc(ModbusTcpDevice):
         while True:
             status = await self.read_line()
             if status.fault_code:
-                self._health.error("device_errors", f"PLC fault {status.fault_code}")
                 raise DeviceReportedError(
                     self.name, str(status.fault_code), fault_text(status.fault_code)
                 )

@@ -12,6 +12,11 @@ from drivers.plc.registers import LineStatus, StationState
 class LinePlc(Device, Protocol):
     """Body handshake: the PLC presents and clamps a body, the station measures and reports."""
 
+    @property
+    def fault(self) -> tuple[int, str] | None:
+        """(fault code, meaning) the PLC reports latched, as of the last read on a live link."""
+        ...
+
     async def read_line(self) -> LineStatus: ...
 
     async def set_state(self, state: StationState) -> None: ...

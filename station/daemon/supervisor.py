@@ -3,7 +3,9 @@ the outbox of committed results, and the systemd watchdog.
 
 Devices that do not answer at start are retried every RECONNECT_PERIOD_S (those that reconnect
 by themselves, `Device.reconnecting`, are left to it). The health snapshot is rebuilt every
-DEVICE_HEALTH_REFRESH_S.
+DEVICE_HEALTH_REFRESH_S, and with it the line PLC's latched fault is looked at (`LineWatch`):
+an idle station whose PLC reports a fault goes to FAULT naming it, at start (the PLC driver
+reads the fault register as part of connecting) and after every reconnect.
 The outbox publishes every result the store holds as pending (after a commit, and every
 OUTBOX_PERIOD_S); one that cannot be published stays pending. A put made while the Zenoh
 session has no router is dropped without an error, so the outbox publishes only while the
@@ -26,7 +28,9 @@ from typing import Any
 
 from drivers.device import Device
 from drivers.errors import DeviceError
+from drivers.plc.interface import LinePlc
 from station.api.keys import StationKeys
+from station.api.models import State
 from station.calibration.procedure import jsonable
 from station.clock import utc_now
 from station.sdnotify import Notifier
@@ -40,6 +44,41 @@ LINK_DOUBT_S = 3.0  # puts this long before a link loss was seen are made again
 DEVICE_HEALTH_REFRESH_S = 0.2  # age limit of the device health that `status` reports
 
 Publish = Callable[[str, dict[str, Any]], None]
+
+
+class LineWatch:
+    """The line PLC's latched fault, for the station's state (docs/RELIABILITY.md, "The line
+    PLC's latched fault").
+
+    The PLC latches its fault (e.g. 20: the station heartbeat stopped while busy, as after a
+    crash of the daemon mid-body) until the line clears it; the register map has no way for
+    the station to clear it, and it must not: the body in the fixture is the line's to judge.
+    So an idle station that sees a fault goes to FAULT with it as the reason, `measure` is
+    refused meanwhile, and `reset` is refused until the line has cleared it.
+    """
+
+    def __init__(self, plc: LinePlc, to_fault: Callable[[str, tuple[str, ...]], None]) -> None:
+        self.plc = plc
+        self.to_fault = to_fault
+
+    def reason(self) -> str | None:
+        """The fault as a reason, None when the PLC reports none (or the link is down)."""
+        fault = self.plc.fault
+        if fault is None:
+            return None
+        code, text = fault
+        return (
+            f"{self.plc.name}: device error {code}: {text} (latched at the line PLC: "
+            "cleared there, then reset)"
+        )
+
+    def check(self, state: State) -> str | None:
+        """In idle, FAULT for a latched PLC fault; returns the reason (None: no fault)."""
+        reason = self.reason()
+        if reason is not None and state is State.IDLE:
+            log.error("line PLC reports a latched fault: %s", reason)
+            self.to_fault(reason, (self.plc.name,))
+        return reason
 
 
 class Supervisor:
@@ -59,6 +98,7 @@ class Supervisor:
         self.notifier = notifier
         self.on_health = on_health
         self.health: tuple[str, dict[str, Any]] = ("", {})  # (as of, device -> health)
+        self.line: tuple[LineWatch, Callable[[], State]] | None = None  # set by the daemon
         self.publish: Publish | None = None
         self.linked: Callable[[], bool] = lambda: True
         self._recent: deque[tuple[float, str]] = deque()  # (monotonic time, result id) put
@@ -115,7 +155,14 @@ class Supervisor:
             except Exception:  # a bug here must not freeze the health that status shows
                 log.exception("device health refresh failed")
 
+    def watch_line(self, watch: LineWatch, state: Callable[[], State]) -> None:
+        """Look at the PLC's latched fault with every health refresh (`state`: the station's)."""
+        self.line = (watch, state)
+
     def refresh_health(self) -> None:
+        if self.line is not None:
+            watch, state = self.line
+            watch.check(state())
         health = {d.name: jsonable(d.health().as_dict()) for d in self.devices}
         self.health = (utc_now(), health)
         self.on_health()
