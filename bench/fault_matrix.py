@@ -1,6 +1,7 @@
 """Fault matrix: every fault the sim can inject x phase (idle, mid-cycle, mid-calibration).
 
-`python -m bench.fault_matrix [--hold 2] [--only tracker,plc] [--json PATH]`
+`python -m bench.fault_matrix [--hold 2] [--only tracker,plc] [--faults a,b] [--phases p,q]
+[--json PATH]`
 
 A Stack (router, station-sim, stationd, `station/tools/launch.py`); r1 is calibrated first
 (method 1, `posture`), so that a cycle measures r1's 17 features (the other robots are
@@ -207,7 +208,9 @@ class Matrix:
             self.recover()
         return out
 
-    def run(self, only: set[str] | None) -> dict[str, Any]:
+    def run(
+        self, only: set[str] | None, faults: set[str] | None = None, phases: set[str] | None = None
+    ) -> dict[str, Any]:
         self.stack.start()
         sub = self.stack.session.declare_subscriber(
             self.stack.keys.progress,
@@ -216,13 +219,14 @@ class Matrix:
         cells = []
         try:
             assert self.stack.query("calibrate", {"method": "posture", "robots": ["r1"]})["ok"]
-            self.ended()
+            first = self.ended()
+            assert re.match(r"calibration \d+ stored", first["reason"]), first
             base = self.check_cycle()
             self.baseline_dev_mm = base.get("r1_max_dev_mm") or 0.0
             for device, fault, on, off, names in FAULTS:
-                if only and device.split(".")[0] not in only:
+                if (only and device.split(".")[0] not in only) or (faults and fault not in faults):
                     continue
-                for phase in PHASES:
+                for phase in [p for p in PHASES if not phases or p in phases]:
                     try:
                         cell = self.cell(device, fault, on, off, names, phase)
                     except (TimeoutError, AssertionError) as exc:
@@ -292,11 +296,20 @@ def main() -> int:
     p = parser(__doc__.splitlines()[0])
     p.add_argument("--hold", type=float, default=2.0, help="seconds a fault is held")
     p.add_argument("--only", default="", help="device kinds, e.g. tracker,plc")
+    p.add_argument("--faults", default="", help="fault names, e.g. modbus_silent,alarm")
+    p.add_argument("--phases", default="", help=f"a subset of {','.join(PHASES)}")
     p.add_argument("--markdown", type=Path, help="write the table here")
+    p.add_argument("--work", type=Path, help="run in this directory and keep it (logs)")
     args = p.parse_args()
-    only = set(args.only.split(",")) if args.only else None
-    with tempfile.TemporaryDirectory(prefix="faults-") as tmp:
-        out = Matrix(Path(tmp), args.hold).run(only)
+    only, faults, phases = (
+        set(a.split(",")) if a else None for a in (args.only, args.faults, args.phases)
+    )
+    if args.work:  # kept: the processes' logs stay there
+        args.work.mkdir(parents=True, exist_ok=True)
+        out = Matrix(args.work, args.hold).run(only, faults, phases)
+    else:
+        with tempfile.TemporaryDirectory(prefix="faults-") as tmp:
+            out = Matrix(Path(tmp), args.hold).run(only, faults, phases)
     table = markdown(out)
     print(table)
     if args.markdown:

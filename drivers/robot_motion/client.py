@@ -50,6 +50,13 @@ class ModbusRobotMotion(ModbusTcpDevice):
         self.config = config
         self._seq = 0
         self._command_lock = asyncio.Lock()
+        self._alarm = 0  # ALARM_CODE while the last status read was ALARM, else 0
+
+    @property
+    def fault(self) -> tuple[int, str] | None:
+        if not self.connected or not self._alarm:
+            return None
+        return self._alarm, alarm_text(self._alarm)
 
     async def read_status(self) -> RobotStatus:
         """One status read; StaleData when the controller heartbeat stopped changing."""
@@ -59,6 +66,9 @@ class ModbusRobotMotion(ModbusTcpDevice):
         except RegisterMapError as exc:
             self._health.error("protocol_errors", str(exc))
             raise ProtocolError(self.name, f"status block {registers}: {exc}") from exc
+        self._alarm = status.alarm_code if status.state is RobotState.ALARM else 0
+        alarm = {"code": self._alarm, "text": alarm_text(self._alarm)} if self._alarm else None
+        self._health.extra["alarm"] = alarm
         try:
             self._check_peer_heartbeat(status.controller_heartbeat, "controller")
         except StaleData as exc:

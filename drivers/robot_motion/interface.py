@@ -12,6 +12,12 @@ from drivers.robot_motion.registers import RobotStatus
 class RobotMotion(Device, Protocol):
     """Posture-numbered moves: the programs live on the robot controller."""
 
+    @property
+    def fault(self) -> tuple[int, str] | None:
+        """(alarm code, meaning) while the controller is in ALARM (as of the last status read
+        on a live link), else None; the alarm holds until `reset_alarm`."""
+        ...
+
     async def read_status(self) -> RobotStatus: ...
 
     async def start_move(self, posture: int) -> RobotStatus:

@@ -9,6 +9,12 @@ nothing is stored until the whole procedure has succeeded (the caller stores the
 
 Every prompt, acknowledgement and raw instrument reading is appended to `Procedure.events`,
 which becomes part of the calibration record.
+
+The procedure also keeps what its acknowledged actions changed on the robots' rods
+(`Procedure.rods`: the sensor laid on the bench, the target mounted): a run that fails before
+it mounted a sensor back asks for it (`Procedure.restore`), so that the robot's cycles do not
+look through a rod that holds no sensor (the sensor mount is kinematic: mounted back, the
+active calibration holds within the mount's repeatability).
 """
 
 from __future__ import annotations
@@ -93,6 +99,7 @@ class Procedure:
     ack_timeout_s: float = 900.0
     on_progress: Callable[[dict[str, Any]], None] | None = None
     events: list[dict[str, Any]] = field(default_factory=list)
+    rods: dict[str, str] = field(default_factory=dict)  # robot -> its rod when not its sensor
     _seq: int = 0
     _attempt: int = 1
     _reason: str | None = None
@@ -141,7 +148,35 @@ class Procedure:
                 f"{step}: no acknowledgement within {self.ack_timeout_s:g} s"
             ) from None
         self.log("ack", step, seq=p.seq, ack=ack)
+        self._track(action)
         return ack
+
+    def _track(self, action: dict[str, Any]) -> None:
+        """Follow what an acknowledged action did to a robot's rod."""
+        do, robot = action.get("do"), str(action.get("robot"))
+        if do == "sensor_to_bench":
+            self.rods[robot] = "its sensor is off the rod (on the calibration bench)"
+        elif do == "mount" and action.get("tool") == "sensor":
+            self.rods.pop(robot, None)
+        elif do == "mount":
+            self.rods[robot] = f"the {action.get('tool')} is mounted on its rod, not the sensor"
+
+    async def restore(self, why: str) -> None:
+        """Ask for each robot's sensor to be mounted back (after a failure: `why`)."""
+        for robot in sorted(self.rods):
+            await self.ask(
+                f"{robot}.restore",
+                f"The calibration ended early ({why}): {self.rods[robot]}. "
+                f"Mount the sensor back on the rod of {robot}",
+                {"do": "mount", "robot": robot, "tool": "sensor"},
+            )
+
+    def not_restored(self) -> str:
+        """What the rods still lack, as a clause for a reason ("" when every sensor is back)."""
+        return "".join(
+            f"; {robot}: {state}: mount the sensor back before measuring"
+            for robot, state in sorted(self.rods.items())
+        )
 
     async def show(
         self, step: str, text: str, action: dict[str, Any], instrument: str, points: int

@@ -123,7 +123,7 @@ class CalibrationRun:
 
     @property
     def aborted(self) -> str:
-        return f"calibration {self.run_id} aborted, nothing stored"
+        return f"calibration {self.run_id} aborted, nothing stored{self.procedure.not_restored()}"
 
     def abort(self) -> None:
         """Every prompt the procedure waits on is cancelled (its wait raises CancelledError)."""
@@ -133,7 +133,8 @@ class CalibrationRun:
         try:
             record = await self.method.run(self.procedure, self.instruments, self.cell, self.robots)
         except CalibrationError as exc:
-            raise RunFailed(f"{self.label} failed, nothing stored: {exc}") from None
+            left = await self._restore(str(exc))
+            raise RunFailed(f"{self.label} failed, nothing stored: {exc}{left}") from None
         finally:
             self.operator.cancel_all()
         try:
@@ -142,3 +143,12 @@ class CalibrationRun:
             raise RunFailed(f"{self.label} not stored: {exc}") from None
         self.stored(self.robots)
         return f"calibration {stored.id} stored"
+
+    async def _restore(self, why: str) -> str:
+        """After a failure: the operator mounts back each sensor the run took off; returns
+        what is still not restored (a clause for the reason, "" when all is back)."""
+        try:
+            await self.procedure.restore(why)
+        except CalibrationError as exc:  # no acknowledgement: the rod stays as it was
+            log.error("%s: the cell was not restored: %s", self.label, exc)
+        return self.procedure.not_restored()

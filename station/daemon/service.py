@@ -56,7 +56,7 @@ from station.daemon.operator import ZenohOperator
 from station.daemon.runs import CalibrationRun, CycleRun
 from station.daemon.sequencer import Sequencer
 from station.daemon.study import StudyRun
-from station.daemon.supervisor import LineWatch, LoopWatchdog, Supervisor
+from station.daemon.supervisor import LatchedFaults, LoopWatchdog, Supervisor
 from station.daemon.vision import VisionPool
 from station.devices import StationDrivers
 from station.quality.alarms import SpcMonitor
@@ -102,8 +102,9 @@ class StationDaemon:
             else None
         )
         self.sequencer = Sequencer(self._state_changed)
-        self.line = LineWatch(self.drivers.plc, self.sequencer.fault)
-        self.supervisor.watch_line(self.line, lambda: self.sequencer.state)
+        motions = [r.motion for r in self.drivers.robots.values()]
+        self.latched = LatchedFaults(self.drivers.plc, motions, self.sequencer.fault)
+        self.supervisor.watch_latched(self.latched, lambda: self.sequencer.state)
         self.vision: VisionPool | None = None  # started in start()
         self.zones = self._zone_plan()
         self._setups: tuple[dict[str, int], dict[str, RobotSetup]] | None = None  # by active ids
@@ -272,7 +273,7 @@ class StationDaemon:
 
     def _measure(self, command: MeasureCommand) -> MeasureReply:
         plc = self.drivers.plc
-        latched = self.line.check(self.sequencer.state)
+        latched = self.latched.check(self.sequencer.state)
         if latched is not None:
             raise ValueError(f"measure refused: {latched}")
         if not plc.connected:
@@ -322,7 +323,7 @@ class StationDaemon:
                 "([quality] study_min_runs)"
             )
         plc = self.drivers.plc
-        latched = self.line.check(self.sequencer.state)
+        latched = self.latched.check(self.sequencer.state)
         if latched is not None:
             raise ValueError(f"study refused: {latched}")
         if not plc.connected:
@@ -421,10 +422,10 @@ class StationDaemon:
         )
         return ActivateReply(robot=command.robot, calibration=summary)
 
-    def _reset(self, _command: EmptyCommand) -> ResetReply:
-        """Leave FAULT for idle, unless a device the fault was entered for is still gone or
-        the line PLC still reports a latched fault."""
-        latched = self.line.reason()
+    async def _reset(self, _command: EmptyCommand) -> ResetReply:
+        """Leave FAULT for idle (robots in alarm are sent RESET first), unless a device the
+        fault was entered for is still gone or a device still reports a latched fault."""
+        latched = await self.latched.reset()
         if latched is not None:
             raise ValueError(f"the fault persists: {latched}")
         gone = self.supervisor.disconnected(self.sequencer.fault_devices)

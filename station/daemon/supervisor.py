@@ -3,9 +3,9 @@ the outbox of committed results, and the systemd watchdog.
 
 Devices that do not answer at start are retried every RECONNECT_PERIOD_S (those that reconnect
 by themselves, `Device.reconnecting`, are left to it). The health snapshot is rebuilt every
-DEVICE_HEALTH_REFRESH_S, and with it the line PLC's latched fault is looked at (`LineWatch`):
-an idle station whose PLC reports a fault goes to FAULT naming it, at start (the PLC driver
-reads the fault register as part of connecting) and after every reconnect.
+DEVICE_HEALTH_REFRESH_S, and with it the faults the line PLC and the robot controllers latch
+(`LatchedFaults`): an idle station that sees one goes to FAULT naming it, at start (the PLC
+driver reads the fault register as part of connecting) and after every reconnect.
 The outbox publishes every result the store holds as pending (after a commit, and every
 OUTBOX_PERIOD_S); one that cannot be published stays pending. A put made while the Zenoh
 session has no router is dropped without an error, so the outbox publishes only while the
@@ -29,6 +29,7 @@ from typing import Any
 from drivers.device import Device
 from drivers.errors import DeviceError
 from drivers.plc.interface import LinePlc
+from drivers.robot_motion.interface import RobotMotion
 from station.api.keys import StationKeys
 from station.api.models import State
 from station.calibration.procedure import jsonable
@@ -46,39 +47,68 @@ DEVICE_HEALTH_REFRESH_S = 0.2  # age limit of the device health that `status` re
 Publish = Callable[[str, dict[str, Any]], None]
 
 
-class LineWatch:
-    """The line PLC's latched fault, for the station's state (docs/RELIABILITY.md, "The line
-    PLC's latched fault").
+class LatchedFaults:
+    """Faults a device latches, for the station's state (docs/RELIABILITY.md, "Latched
+    faults: the line PLC and the robot alarms").
 
-    The PLC latches its fault (e.g. 20: the station heartbeat stopped while busy, as after a
-    crash of the daemon mid-body) until the line clears it; the register map has no way for
+    The line PLC latches its fault (e.g. 20: the station heartbeat stopped while busy, as after
+    a crash of the daemon mid-body) until the line clears it; the register map has no way for
     the station to clear it, and it must not: the body in the fixture is the line's to judge.
-    So an idle station that sees a fault goes to FAULT with it as the reason, `measure` is
-    refused meanwhile, and `reset` is refused until the line has cleared it.
+    A robot controller latches its alarm until a RESET command, which the station sends when
+    the operator resets the station. An idle station that sees either goes to FAULT with it as
+    the reason; `measure` is refused meanwhile, and `reset` until every fault is cleared.
     """
 
-    def __init__(self, plc: LinePlc, to_fault: Callable[[str, tuple[str, ...]], None]) -> None:
+    def __init__(
+        self,
+        plc: LinePlc,
+        robots: list[RobotMotion],
+        to_fault: Callable[[str, tuple[str, ...]], None],
+    ) -> None:
         self.plc = plc
+        self.robots = robots
         self.to_fault = to_fault
 
+    def reasons(self) -> dict[str, str]:
+        """Device name -> its latched fault as a reason (only the devices that have one)."""
+        out = {}
+        if (fault := self.plc.fault) is not None:
+            out[self.plc.name] = (
+                f"{self.plc.name}: device error {fault[0]}: {fault[1]} (latched at the line "
+                "PLC: cleared there, then reset)"
+            )
+        for motion in self.robots:
+            if (fault := motion.fault) is not None:
+                out[motion.name] = (
+                    f"{motion.name}: device error {fault[0]}: {fault[1]} (robot alarm: reset "
+                    "sends the controller RESET)"
+                )
+        return out
+
     def reason(self) -> str | None:
-        """The fault as a reason, None when the PLC reports none (or the link is down)."""
-        fault = self.plc.fault
-        if fault is None:
-            return None
-        code, text = fault
-        return (
-            f"{self.plc.name}: device error {code}: {text} (latched at the line PLC: "
-            "cleared there, then reset)"
-        )
+        """Every latched fault in one reason, None when there is none."""
+        return "; ".join(self.reasons().values()) or None
 
     def check(self, state: State) -> str | None:
-        """In idle, FAULT for a latched PLC fault; returns the reason (None: no fault)."""
-        reason = self.reason()
-        if reason is not None and state is State.IDLE:
-            log.error("line PLC reports a latched fault: %s", reason)
-            self.to_fault(reason, (self.plc.name,))
+        """In idle, FAULT for a latched fault; returns the reason (None: no fault)."""
+        reasons = self.reasons()
+        if not reasons:
+            return None
+        reason = "; ".join(reasons.values())
+        if state is State.IDLE:
+            log.error("latched device fault: %s", reason)
+            self.to_fault(reason, tuple(reasons))
         return reason
+
+    async def reset(self) -> str | None:
+        """RESET to each robot in alarm; what is still latched afterwards (None: nothing)."""
+        for motion in self.robots:
+            if motion.fault is not None:
+                try:
+                    await motion.reset_alarm()
+                except DeviceError as exc:  # a new alarm on the reply: still latched
+                    log.warning("%s: reset of the alarm: %s", motion.name, exc)
+        return self.reason()
 
 
 class Supervisor:
@@ -98,7 +128,7 @@ class Supervisor:
         self.notifier = notifier
         self.on_health = on_health
         self.health: tuple[str, dict[str, Any]] = ("", {})  # (as of, device -> health)
-        self.line: tuple[LineWatch, Callable[[], State]] | None = None  # set by the daemon
+        self.latched: tuple[LatchedFaults, Callable[[], State]] | None = None  # by the daemon
         self.publish: Publish | None = None
         self.linked: Callable[[], bool] = lambda: True
         self._recent: deque[tuple[float, str]] = deque()  # (monotonic time, result id) put
@@ -155,13 +185,14 @@ class Supervisor:
             except Exception:  # a bug here must not freeze the health that status shows
                 log.exception("device health refresh failed")
 
-    def watch_line(self, watch: LineWatch, state: Callable[[], State]) -> None:
-        """Look at the PLC's latched fault with every health refresh (`state`: the station's)."""
-        self.line = (watch, state)
+    def watch_latched(self, watch: LatchedFaults, state: Callable[[], State]) -> None:
+        """Look at the latched device faults with every health refresh (`state`: the
+        station's)."""
+        self.latched = (watch, state)
 
     def refresh_health(self) -> None:
-        if self.line is not None:
-            watch, state = self.line
+        if self.latched is not None:
+            watch, state = self.latched
             watch.check(state())
         health = {d.name: jsonable(d.health().as_dict()) for d in self.devices}
         self.health = (utc_now(), health)

@@ -1,5 +1,7 @@
-"""A daemon started on a line PLC that latched a fault (after a crash mid-body) reports it and
-holds FAULT until the line clears it; real Modbus TCP to the sim line PLC, the daemon in process.
+"""Latched device faults: a daemon started on a line PLC that latched a fault (after a crash
+mid-body) reports it and holds FAULT until the line clears it; a robot alarm while idle is a
+FAULT that `reset` clears with the controller's RESET. Real Modbus TCP to the sim line PLC and
+robot controller, the daemon in process.
 
 The crash is made as it happens: a PLC driver takes a body, goes BUSY and its process dies
 (the heartbeat stops, the connection closes), the sim PLC latches fault 20.
@@ -14,7 +16,9 @@ import pytest
 
 from drivers.modbus_tcp import ModbusTcpConfig
 from drivers.plc import ModbusLinePlc, PlcConfig, StationState
+from drivers.robot_motion.registers import ALARM_COLLISION
 from sim_devices.sim_plc import FAULT_STATION_HEARTBEAT_LOST, SimLinePlc, SimPlcConfig
+from sim_devices.sim_robot import SimRobotConfig, SimRobotController
 from station.api.models import EmptyCommand, MeasureCommand, State
 from station.zenoh_session import open_session
 from tests.offline_daemon import offline_daemon_in
@@ -95,6 +99,39 @@ def test_a_latched_plc_fault_is_reported_at_start_and_after_a_reconnect(tmp_path
         finally:
             await daemon.stop()
             await sim.stop()
+
+    try:
+        asyncio.run(scenario())
+    finally:
+        router.close()
+
+
+def test_a_robot_alarm_while_idle_is_a_fault_that_reset_clears_with_the_controller_reset(
+    tmp_path,
+):
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    router = open_session("router", listen=[endpoint])
+
+    async def scenario() -> None:
+        robot = SimRobotController(SimRobotConfig(postures_deg={1: (0.0,) * 6}, time_scale=0.01))
+        await robot.start()
+        daemon = offline_daemon_in(tmp_path, [endpoint], r1_motion_port=robot.modbus_port)
+        try:
+            await daemon.start()
+            assert daemon.status().state is State.IDLE
+            robot.inject_alarm(ALARM_COLLISION)
+            await until("FAULT", lambda: daemon.status().state is State.FAULT)
+            reason = daemon.status().reason
+            assert f"motion_r1: device error {ALARM_COLLISION}" in reason, reason
+            with pytest.raises(ValueError, match="not accepted in state fault"):
+                await daemon.handle("measure", MeasureCommand())
+            reply = await daemon.handle("reset", EmptyCommand())  # sends the controller RESET
+            assert "motion_r1" in reply.cleared
+            assert daemon.status().state is State.IDLE
+            assert robot.logic.alarm_code == 0
+        finally:
+            await daemon.stop()
+            await robot.stop()
 
     try:
         asyncio.run(scenario())
