@@ -135,25 +135,40 @@ async def open_socketcand(host: str, port: int, channel: str) -> SocketcandSourc
 
 class PythonCanSource:
     """Any python-can bus (socketcan, pcan, kvaser, virtual): python-can's receive path costs
-    per frame, the batching here only spares the wake-ups."""
+    per frame, the batching here only spares the wake-ups.
+
+    A message python-can cannot parse makes its `recv` raise ValueError or IndexError (as its
+    socketcand client does on a malformed frame; UnicodeDecodeError is a ValueError): that
+    message is dropped and reported as a problem (the reader counts a framing error), the
+    link stays. Only OSError and can.CanError mean the bus is gone.
+    """
 
     def __init__(self, bus: can.BusABC) -> None:
         self.bus = bus
         self._first: can.Message | None = None
+        self._problems: list[str] = []
+
+    def _recv(self, timeout_s: float) -> can.Message | None:
+        try:
+            return self.bus.recv(timeout_s)
+        except (ValueError, IndexError) as exc:
+            self._problems.append(f"python-can: malformed message dropped: {exc!r}"[:200])
+            return None
 
     def wait(self, timeout_s: float) -> bool:
-        if self._first is None:
-            self._first = self.bus.recv(timeout_s)
-        return self._first is not None
+        if self._first is None and not self._problems:
+            self._first = self._recv(timeout_s)
+        return self._first is not None or bool(self._problems)
 
     def drain(self) -> tuple[list[RawFrame], list[str]]:
         frames: list[RawFrame] = []
-        msg = self._first if self._first is not None else self.bus.recv(0.0)
+        msg = self._first if self._first is not None else self._recv(0.0)
         self._first = None
         while msg is not None:
             frames.append(raw_frame(msg))
-            msg = self.bus.recv(0.0)
-        return frames, []
+            msg = self._recv(0.0)
+        problems, self._problems = self._problems, []
+        return frames, problems
 
     def interrupt(self) -> None:
         """Nothing to do: `wait` returns within its timeout."""

@@ -291,3 +291,58 @@ def test_channels_are_separate_buses(run):
             await server.stop()
 
     run(scenario())
+
+
+class GarblingBus:
+    """A python-can bus whose `recv` raises as python-can's parsers do on a malformed message
+    (every `every`-th call), around a real virtual bus."""
+
+    def __init__(self, bus: can.BusABC, every: int) -> None:
+        self.bus = bus
+        self.every, self.calls, self.garbled = every, 0, 0
+
+    def recv(self, timeout: float | None = None) -> can.Message | None:
+        self.calls += 1
+        if self.calls % self.every == 0:
+            self.garbled += 1
+            error = ValueError if self.garbled % 2 else IndexError
+            raise error("malformed frame")
+        return self.bus.recv(timeout)
+
+    def shutdown(self) -> None:
+        self.bus.shutdown()
+
+
+def test_a_message_python_can_cannot_parse_is_counted_and_dropped_not_a_lost_link(run, monkeypatch):
+    async def scenario():
+        channel = f"test-virtual-{next(_virtual_channels)}"
+        sender = can.Bus(interface="virtual", channel=channel)
+        robot = SimRobotController(robot_config(initial_deg=(1, 2, 3, 4, 5, 6)), bus_sink(sender))
+        await robot.start()
+        buses: list[GarblingBus] = []
+        real_bus = can.Bus
+
+        def garbling_bus(**kw) -> GarblingBus:
+            buses.append(GarblingBus(real_bus(**kw), 7))
+            return buses[-1]
+
+        monkeypatch.setattr(can, "Bus", garbling_bus)
+        reader = CanJointReader(
+            CanJointConfig(interface="virtual", channel=channel, counts_per_deg=COUNTS_PER_DEG)
+        )
+        try:
+            await reader.connect()
+            await wait_until(lambda: reader.health().framing_errors >= 4, 10.0, "garbled frames")
+            vector = await reader.next_joints(1.0)  # still reading
+            np.testing.assert_allclose(vector.q_deg, [1, 2, 3, 4, 5, 6])
+            health = reader.health()
+            assert health.connected
+            assert health.reconnects == 0
+            assert len(buses) == 1  # never reopened
+            assert "malformed message dropped" in health.last_error
+        finally:
+            await reader.close()
+            await robot.stop()
+            sender.shutdown()
+
+    run(scenario())
