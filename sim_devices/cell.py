@@ -144,6 +144,7 @@ class SimCell:
         self.plc: SimLinePlc | None = None
         self.can: SocketcandServer | None = None
         self._ports: list[Any] = []
+        self.serial_ports: dict[str, Any] = {}  # "tracker"/"arm" -> its SimSerialPort (unplug)
 
     async def start(self) -> None:
         self.run_dir.mkdir(parents=True, exist_ok=True)
@@ -157,6 +158,7 @@ class SimCell:
             stated_std_mm=w.tracker_sigma_mm,
         )
         self._ports.append(port)
+        self.serial_ports["tracker"] = port
         self.tracker_url = port.url
         radius = w.config.arm.probe_radius_mm
         self.arm, port = await sim_arm.serve(
@@ -165,6 +167,7 @@ class SimCell:
             link_path=str(self.run_dir / "arm"),
         )
         self._ports.append(port)
+        self.serial_ports["arm"] = port
         self.arm_url = port.url
         names = list(w.robots)
         self.can = SocketcandServer(

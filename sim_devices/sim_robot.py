@@ -272,6 +272,7 @@ class SimRobotController:
         self.on_motion = on_motion
         self.controller_hb = 0
         self.can_silent = False
+        self.can_stale = False
         self.cycle_frozen = False
         self.can_cycles = 0
         self.can_overruns = 0
@@ -325,6 +326,11 @@ class SimRobotController:
     def set_can_silent(self, silent: bool) -> None:
         """Fault: no CAN frames at all while set."""
         self.can_silent = silent
+
+    def set_can_stale(self, stale: bool) -> None:
+        """Fault: the TPDOs keep coming but repeat the last sample (positions, statusword and
+        cycle counter frozen, as a drive whose PDO mapping stopped updating)."""
+        self.can_stale = stale
 
     def inject_alarm(self, code: int) -> None:
         """Fault: controller alarm `code` now (stops a move)."""
@@ -393,6 +399,7 @@ class SimRobotController:
         next_t = loop.time()
         next_hb_t = next_t
         cycle = 0
+        stale_tpdos: list[tuple[int, bytes]] = []  # the last sample, repeated while stale
         while True:
             next_t += period_s
             delay = next_t - loop.time()
@@ -407,8 +414,13 @@ class SimRobotController:
             for node, code, error_register in self._emcy_pending:
                 self.can_sink(_EMCY + node, _EMCY_LAYOUT.pack(code, error_register), stamp)
             self._emcy_pending.clear()
+            if self.can_stale and stale_tpdos:
+                for can_id, data in stale_tpdos:
+                    self.can_sink(can_id, data, stamp)
+                continue
             q_deg = self.logic.joints_deg(time.monotonic())
             settled = self.logic.state is not State.MOVING
+            stale_tpdos = []
             for axis in range(N_AXES):
                 if axis + 1 in self.logic.drive_faults:
                     statusword = _SW_FAULT
@@ -417,6 +429,7 @@ class SimRobotController:
                 counts = round(q_deg[axis] * cfg.counts_per_deg[axis])
                 data = _TPDO_LAYOUT.pack(counts, statusword, cycle, _MODE_CYCLIC_SYNC_POSITION)
                 self.can_sink(_TPDO1 + cfg.node_ids[axis], data, stamp)
+                stale_tpdos.append((_TPDO1 + cfg.node_ids[axis], data))
             cycle = (cycle + 1) & 0xFF
             self.can_cycles += 1
             if loop.time() >= next_hb_t:

@@ -17,6 +17,8 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass
 
+CAN_ERR_BUSOFF = 0x040  # SocketCAN error class: the controller went bus-off
+
 log = logging.getLogger(__name__)
 
 MAX_MESSAGE_CHARS = 200

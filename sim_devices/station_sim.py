@@ -26,6 +26,7 @@ from typing import Any
 import zenoh
 
 from sim_devices.cell import SimCell, load_programs, previous_ports, vin
+from sim_devices.socketcand_server import CAN_ERR_BUSOFF
 from sim_devices.world import World, WorldError
 from sim_devices.world_config import load_world_config
 from station.api.keys import StationKeys
@@ -152,6 +153,29 @@ async def set_offline(cell: SimCell, request: dict[str, Any]) -> dict[str, Any]:
     return {"ok": True, "device": device, "fault": "offline", "on": on}
 
 
+async def set_unplugged(cell: SimCell, request: dict[str, Any]) -> dict[str, Any]:
+    """Fault `{"device": "tracker"|"arm", "fault": "unplugged", "on": true}`: the serial port
+    goes away (the pty closed and its link removed, as a pulled USB adapter); `"on": false`
+    plugs it in again (a new pty under the same link path)."""
+    device, on = str(request.get("device")), bool(request.get("on", True))
+    port = cell.serial_ports[device]
+    if on:
+        await port.stop()
+    else:
+        await port.start()
+    return {"ok": True, "device": device, "fault": "unplugged", "on": on}
+
+
+ASYNC_CONTROLS = {"offline": set_offline, "unplugged": set_unplugged}  # run on the sim's loop
+GARBAGE = b"\x00\xff#\x13noise\xfe$*\r\n\x80"
+"""What the `garbage` fault sends before every reply: bytes no frame can start with, a NUL,
+non-ASCII, a frame start without a checksum, a line end."""
+
+
+def _can_channel(cell: SimCell, robot: str) -> str:
+    return f"can{list(cell.robots).index(robot)}"
+
+
 def apply_control(cell: SimCell, request: dict[str, Any]) -> dict[str, Any]:
     """One fault switch: `{"device", "fault", "on"}` (or robot/plc actions); returns the reply."""
     device, fault, on = request.get("device"), request.get("fault"), request.get("on", True)
@@ -166,6 +190,15 @@ def apply_control(cell: SimCell, request: dict[str, Any]) -> dict[str, Any]:
             ctrl.modbus.drop_connections()
         elif fault == "alarm":
             ctrl.inject_alarm(int(on))
+        elif fault == "can_stale":
+            ctrl.set_can_stale(bool(on))
+        elif fault == "can_bus_off":  # an error frame with the bus-off class, then silence
+            assert cell.can is not None
+            if on:
+                cell.can.publish_error(_can_channel(cell, robot), CAN_ERR_BUSOFF)
+            ctrl.set_can_silent(bool(on))
+        elif fault == "drive_fault":  # axis `on` (1..6) faults (EMCY 0x2310: overcurrent)
+            ctrl.inject_drive_fault(int(on), 0x2310)
         else:
             raise KeyError(f"{device}.{fault}")
     elif kind == "plc":
@@ -179,6 +212,10 @@ def apply_control(cell: SimCell, request: dict[str, Any]) -> dict[str, Any]:
         faults = fault_target(cell, str(device))
         if not hasattr(faults, str(fault)):
             raise KeyError(f"{device}.{fault}")
+        if fault == "garbage":  # bytes: true sends GARBAGE, a string its latin-1 bytes
+            on = GARBAGE if on is True else str(on or "").encode("latin-1")
+            faults.garbage = on
+            return {"ok": True, "device": device, "fault": fault, "on": bool(on)}
         setattr(faults, str(fault), on)
     return {"ok": True, "device": device, "fault": fault, "on": on}
 
@@ -231,8 +268,9 @@ async def run(args: argparse.Namespace) -> int:
     def on_control(query: zenoh.Query) -> None:
         try:
             request = json.loads(query.payload.to_string())
-            if request.get("fault") == "offline":  # servers stop and start on the loop
-                done = asyncio.run_coroutine_threadsafe(set_offline(cell, request), loop)
+            if request.get("fault") in ASYNC_CONTROLS:  # servers stop and start on the loop
+                act = ASYNC_CONTROLS[request["fault"]]
+                done = asyncio.run_coroutine_threadsafe(act(cell, request), loop)
                 reply = done.result(timeout=10.0)
             else:
                 reply = apply_control(cell, request)

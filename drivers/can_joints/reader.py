@@ -182,6 +182,7 @@ class CanJointReader(DeviceDriver):
         self._receiver: _Receiver | None = None
         self._generation = 0
         self._latest: JointVector | None = None
+        self._last_cycle: int | None = None  # cycle counter of the last completed cycle
         self._last_progress_mono_s = 0.0
         self._loop: asyncio.AbstractEventLoop | None = None
         # (monotonic time of the call, future) of every waiting `next_joints`
@@ -289,6 +290,7 @@ class CanJointReader(DeviceDriver):
             raise Disconnected(self.name, f"lost while opening: bus receive failed: {exc}") from exc
         self._generation += 1
         self._assembler.reset()
+        self._last_cycle = None
         self._loop = asyncio.get_running_loop()
         self._receiver = _Receiver(self, source, self._generation, self._loop)
         self._last_progress_mono_s = time.monotonic()
@@ -397,6 +399,12 @@ class CanJointReader(DeviceDriver):
                 cycle = add(node, data, t_sample_s)
                 if cycle is None:
                     continue
+                if cycle.cycle == self._last_cycle:  # the counter moves every sync: a repeat
+                    self._health.error(
+                        "stale_data", f"TPDO cycle {cycle.cycle} repeated: stale drive data"
+                    )
+                    continue
+                self._last_cycle = cycle.cycle
                 completed += 1
                 newest = cycle
                 faulted = cycle.faulted_axes

@@ -346,3 +346,18 @@ def test_a_message_python_can_cannot_parse_is_counted_and_dropped_not_a_lost_lin
             sender.shutdown()
 
     run(scenario())
+
+
+def test_repeated_tpdo_cycles_are_stale_not_fresh_joints(run):
+    async def scenario():
+        async with socketcand_cell() as cell:
+            await cell.reader.next_joints(1.0)
+            cell.robot.set_can_stale(True)  # the same sample again and again
+            await wait_until(lambda: cell.reader.health().stale_data >= 3, 5.0, "repeats")
+            with pytest.raises(DeviceTimeout, match="no joint vector within"):
+                await cell.reader.next_joints(0.1)
+            cell.robot.set_can_stale(False)
+            await wait_until(lambda: cell.reader.connected, 5.0, "link back")
+            await cell.reader.next_joints(2.0)
+
+    run(scenario())
