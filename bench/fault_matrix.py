@@ -1,5 +1,11 @@
 """Fault matrix: every fault the sim can inject x phase (idle, mid-cycle, mid-calibration).
 
+Faults (`sim/<id>/control`): tracker beam_broken, not_stable, not_warmed_up, meteo_invalid,
+busy, silent, corrupt_checksum, repeat_count, garbage, unplugged; arm silent, corrupt_checksum,
+lose_points, garbage, unplugged; camera (r1) fail, silent, corrupt_crc, drop_connection;
+robot r1 can_silent, can_stale, can_bus_off, drive_fault, modbus_silent, modbus_drop, alarm,
+offline; PLC fault_code, modbus_drop.
+
 `python -m bench.fault_matrix [--hold 2] [--only tracker,plc] [--faults a,b] [--phases p,q]
 [--json PATH]`
 
@@ -47,16 +53,23 @@ FAULTS: list[tuple[str, str, Any, Any, tuple[str, ...]]] = [
             "silent",
             "corrupt_checksum",
             "repeat_count",
+            "garbage",
+            "unplugged",
         )
     ],
     ("arm", "silent", True, False, ("arm",)),
     ("arm", "corrupt_checksum", True, False, ("arm",)),
     ("arm", "lose_points", 3, 0, ("arm",)),
+    ("arm", "garbage", True, False, ("arm",)),
+    ("arm", "unplugged", True, False, ("arm",)),
     *[
         ("camera.r1", f, True, False, ("camera_r1",))
         for f in ("fail", "silent", "corrupt_crc", "drop_connection")
     ],
     ("robot.r1", "can_silent", True, False, ("joints_r1",)),
+    ("robot.r1", "can_stale", True, False, ("joints_r1",)),
+    ("robot.r1", "can_bus_off", True, False, ("joints_r1",)),
+    ("robot.r1", "drive_fault", 3, None, ("joints_r1", "motion_r1")),
     ("robot.r1", "modbus_silent", True, False, ("motion_r1",)),
     ("robot.r1", "modbus_drop", True, None, ("motion_r1",)),
     ("robot.r1", "alarm", 17, None, ("motion_r1",)),
