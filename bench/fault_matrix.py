@@ -31,6 +31,8 @@ from __future__ import annotations
 
 import json
 import re
+import signal
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -314,6 +316,7 @@ def main() -> int:
     p.add_argument("--markdown", type=Path, help="write the table here")
     p.add_argument("--work", type=Path, help="run in this directory and keep it (logs)")
     args = p.parse_args()
+    signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))  # the stack is stopped on the way
     only, faults, phases = (
         set(a.split(",")) if a else None for a in (args.only, args.faults, args.phases)
     )
