@@ -25,7 +25,9 @@ from __future__ import annotations
 
 import json
 import random
+import signal
 import sqlite3
+import sys
 import tempfile
 import time
 from collections import Counter
@@ -233,6 +235,7 @@ def main() -> int:
     p.add_argument("--sim", type=int, default=5, help="kills of station-sim")
     p.add_argument("--router", type=int, default=5, help="kills of the Zenoh router")
     args = p.parse_args()
+    signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))  # the stack is stopped on the way
     plan = ["stationd"] * args.daemon + ["sim"] * args.sim + ["router"] * args.router
     random.Random(args.seed).shuffle(plan)
     with tempfile.TemporaryDirectory(prefix="crash-") as tmp:
