@@ -2,7 +2,7 @@
 result stored and published exactly once.
 
 `python -m bench.soak [--cycles 1000] [--warmup 100] [--time-scale 0.002] [--calibrate]
-[--sample 10] [--json PATH]`
+[--sample 10] [--max-s S] [--json PATH]`
 
 A Stack (router, station-sim, stationd as processes, `station/tools/launch.py`). With
 `--calibrate` r1 is calibrated first (method 1), so that each cycle measures its 17 features
@@ -12,7 +12,8 @@ and the publications only. Every `--sample` cycles it reads the daemon's `/proc/
 (VmRSS, Threads) and counts `/proc/<pid>/fd`. A `ResultFeed` subscribes throughout. Figures:
 RSS after the warm-up and at the end (growth in %), fds and threads min/max after the warm-up,
 results stored (SQLite), distinct result ids at the feed, ids delivered twice, ids stored but
-never delivered.
+never delivered. `--max-s` ends the soak early (after the cycle running then) when the wall
+time is spent; `cycles` reports how many ran.
 """
 
 from __future__ import annotations
@@ -67,7 +68,9 @@ class Soak:
         with sqlite3.connect(f"file:{self.results_db}?mode=ro", uri=True, timeout=10.0) as c:
             return int(c.execute("SELECT COUNT(*) FROM results").fetchone()[0])
 
-    def run(self, cycles: int, warmup: int, sample: int, calibrate: bool) -> dict[str, Any]:
+    def run(
+        self, cycles: int, warmup: int, sample: int, calibrate: bool, max_s: float
+    ) -> dict[str, Any]:
         samples: list[dict[str, Any]] = []
         faults: list[str] = []
         t0 = time.monotonic()
@@ -84,7 +87,10 @@ class Soak:
                 s = self.until_idle()
                 assert re.match(r"calibration \d+ stored", s["reason"]), s
             pid = self.stack.procs["stationd"].pid
+            done = 0
             for i in range(1, cycles + 1):
+                if time.monotonic() - t0 > max_s and i > warmup + sample:
+                    break
                 reply = self.stack.query("measure", timeout=5.0)
                 assert reply, "no reply to measure"
                 assert reply["ok"], reply
@@ -94,8 +100,11 @@ class Soak:
                     reset = self.stack.query("reset", timeout=5.0)
                     assert reset, "no reply to reset"
                     assert reset["ok"], reset
+                done = i
                 if i % sample == 0 or i == warmup:
                     samples.append({"cycle": i, **proc_figures(pid)})
+            if samples[-1]["cycle"] != done:
+                samples.append({"cycle": done, **proc_figures(pid)})
             stored = self.stored()
             deadline = time.monotonic() + 60
             while len(set(self.feed_ids)) < stored and time.monotonic() < deadline:
@@ -109,7 +118,7 @@ class Soak:
         rss0, rss1 = after[0]["rss_kb"], after[-1]["rss_kb"]
         return {
             "figures": {
-                "cycles": cycles,
+                "cycles": done,
                 "calibrated_r1": calibrate,
                 "duration_s": round(time.monotonic() - t0),
                 "rss_after_warmup_kb": rss0,
@@ -139,18 +148,20 @@ def main() -> int:
     p.add_argument("--time-scale", type=float, default=0.002, help="sim time scale")
     p.add_argument("--sample", type=int, default=10, help="read /proc every this many cycles")
     p.add_argument("--calibrate", action="store_true", help="calibrate r1 first (vision runs)")
+    p.add_argument("--max-s", type=float, default=float("inf"), help="wall time budget (s)")
     args = p.parse_args()
     if not 0 < args.warmup <= args.cycles:
         p.error("--warmup: must be in 1..--cycles")
     signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))  # the stack is stopped on the way
     with tempfile.TemporaryDirectory(prefix="soak-") as tmp:
         out = Soak(Path(tmp), args.time_scale, args.cycles).run(
-            args.cycles, args.warmup, args.sample, args.calibrate
+            args.cycles, args.warmup, args.sample, args.calibrate, args.max_s
         )
     out["command"] = (
         f"python -m bench.soak --cycles {args.cycles} --warmup {args.warmup} "
         f"--time-scale {args.time_scale} --sample {args.sample}"
         + (" --calibrate" if args.calibrate else "")
+        + (f" --max-s {args.max_s:g}" if args.max_s != float("inf") else "")
     )
     for key, value in out["figures"].items():
         print(f"{key:<26} {value}")
