@@ -4,7 +4,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: install test demo bench lint format clean
+.PHONY: install test demo bench soak lint format clean
 
 $(PY):
 	$(PYTHON) -m venv $(VENV) || python3 -m venv $(VENV)
@@ -36,6 +36,10 @@ demo: install
 
 bench: install
 	$(PY) -m bench.run_all
+
+# 1000 cycles back to back (docs/RELIABILITY.md, "Soak"); CPU heavy, about 20 min
+soak: install
+	$(PY) -m bench.soak --cycles 1000 --warmup 100 --sample 20 --time-scale 0.002
 
 clean:
 	rm -rf $(VENV) .pytest_cache .ruff_cache build *.egg-info
