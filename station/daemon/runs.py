@@ -137,12 +137,26 @@ class CalibrationRun:
             raise RunFailed(f"{self.label} failed, nothing stored: {exc}{left}") from None
         finally:
             self.operator.cancel_all()
+        unfit = self._unfit()
+        if unfit:
+            raise RunFailed(f"{self.label} not stored: {unfit}")
         try:
             stored = self.store.add(self.method.name, self.robots, record)
         except (CalibrationStoreError, ValueError, sqlite3.Error) as exc:
             raise RunFailed(f"{self.label} not stored: {exc}") from None
         self.stored(self.robots)
         return f"calibration {stored.id} stored"
+
+    def _unfit(self) -> str:
+        """Why the record must not be stored although the procedure passed: a robot whose
+        rod lacks its sensor or whose controller is in alarm now ("" when none)."""
+        problems = [f"{robot}: {state}" for robot, state in sorted(self.procedure.rods.items())]
+        for robot in self.robots:
+            motion = self.instruments.motion.get(robot)
+            fault = None if motion is None else motion.fault
+            if fault is not None:
+                problems.append(f"{robot}: controller alarm {fault[0]} ({fault[1]})")
+        return "; ".join(problems)
 
     async def _restore(self, why: str) -> str:
         """After a failure: the operator mounts back each sensor the run took off; returns

@@ -4,6 +4,7 @@ says what it left when that is not confirmed (`Procedure.rods`, `CalibrationRun`
 from __future__ import annotations
 
 import asyncio
+from types import SimpleNamespace
 from typing import Any
 
 import pytest
@@ -51,10 +52,55 @@ class FailingMethod:
         return {}
 
 
-def calibration_run(hands: Hands, method: FailingMethod) -> CalibrationRun:
+class Motion:
+    def __init__(self, fault: tuple[int, str] | None = None) -> None:
+        self.fault = fault
+
+
+class Store:
+    def __init__(self) -> None:
+        self.added: list[Any] = []
+
+    def add(self, method: str, robots: list[str], record: dict) -> Any:
+        self.added.append(record)
+        return SimpleNamespace(id=len(self.added))
+
+
+def calibration_run(
+    hands: Hands, method: Any, motion: Motion | None = None, store: Store | None = None
+) -> CalibrationRun:
+    instruments = SimpleNamespace(motion={"r1": motion or Motion()})
     return CalibrationRun(
-        "cal-x", method, ["r1"], hands, None, None, None, lambda e: None, lambda r: None
+        "cal-x", method, ["r1"], hands, instruments, None, store, lambda e: None, lambda r: None
     )  # type: ignore[arg-type]
+
+
+class PassingMethod:
+    """Takes r1's sensor off and mounts it back (`mount_back` False: forgets to)."""
+
+    name = "posture"
+
+    def __init__(self, mount_back: bool = True) -> None:
+        self.mount_back = mount_back
+
+    async def run(self, proc: Procedure, ins: Any, cell: Any, robots: list[str]) -> dict:
+        await proc.ask("r1.bench", "sensor to bench", {"do": "sensor_to_bench", "robot": "r1"})
+        if self.mount_back:
+            sensor = {"do": "mount", "robot": "r1", "tool": "sensor"}
+            await proc.ask("r1.mount_sensor", "sensor back", sensor)
+        return {"robots": {"r1": {}}}
+
+
+def test_a_passed_calibration_is_stored_only_from_a_robot_in_a_fit_state():
+    store = Store()
+    assert asyncio.run(calibration_run(Hands(), PassingMethod(), store=store).run()) == (
+        "calibration 1 stored"
+    )
+    with pytest.raises(RunFailed, match="not stored: r1: controller alarm 17"):
+        asyncio.run(calibration_run(Hands(), PassingMethod(), Motion((17, "x")), store).run())
+    with pytest.raises(RunFailed, match="not stored: r1: its sensor is off the rod"):
+        asyncio.run(calibration_run(Hands(), PassingMethod(False), store=store).run())
+    assert len(store.added) == 1
 
 
 def test_a_failed_calibration_asks_for_the_sensor_back_before_it_ends():
