@@ -37,7 +37,7 @@ demo: install
 bench: install
 	$(PY) -m bench.run_all
 
-# 1000 cycles back to back (docs/RELIABILITY.md, "Soak"); CPU heavy, about 20 min
+# 1000 cycles back to back, no robot calibrated (docs/RELIABILITY.md, "Soak"): about 3 min
 soak: install
 	$(PY) -m bench.soak --cycles 1000 --warmup 100 --sample 20 --time-scale 0.002
 
