@@ -84,6 +84,13 @@ class StudyCommand(Command):
     body_id: str | None = Field(default=None, pattern=SAFE_KEY_CHUNK)
 
 
+class DriftCheckCommand(Command):
+    """A drift check (docs/quality.md "Drift check"): `robots` (none: every robot with a
+    reference artefact)."""
+
+    robots: list[str] = Field(default_factory=list, max_length=64)
+
+
 class AckCommand(Command):
     run_id: str = Field(max_length=200)
     seq: int = Field(ge=1)
@@ -105,6 +112,7 @@ ACCEPTED_IN: dict[str, frozenset[State]] = {
     "activate": frozenset({State.IDLE}),
     "reset": frozenset({State.FAULT}),
     "status": frozenset(State),
+    "drift-check": frozenset({State.IDLE}),
 }
 """The states each command is accepted in (others: refused naming the state)."""
 
@@ -117,6 +125,7 @@ COMMAND_PAYLOADS: dict[str, type[Command]] = {
     "activate": ActivateCommand,
     "reset": EmptyCommand,
     "status": EmptyCommand,
+    "drift-check": DriftCheckCommand,
 }
 
 
@@ -138,6 +147,16 @@ class PostureTiming(_Open):
     joints: float
     capture: float
     vision: float
+    uncertainty: float | None = None  # U95 of the feature (issue 17)
+
+
+class FeatureUncertainty(_Open):
+    """The terms of a feature's U95 (issue 17; docs/quality.md "Uncertainty"), mm."""
+
+    along: Literal["3D", "normal"]
+    u_calibration_robot_mm: float
+    u_sensor_mm: float
+    lacks: list[str]
 
 
 class FeatureResult(_Open):
@@ -161,6 +180,28 @@ class FeatureResult(_Open):
     quality: dict[str, Any] | None
     joints_deg: list[float] | None = None
     timing_ms: PostureTiming | None = None
+    # issue 17: expanded uncertainty (95 %), mm: 3D for holes, along the normal for surface
+    # points; `uncertainty` its terms and what it lacks (docs/quality.md "Uncertainty")
+    U95_mm: float | None = None
+    uncertainty: FeatureUncertainty | None = None
+    # results at 20 °C (issue 17 item 5): the temperature statement; the point as measured
+    # at the body's temperature when measured_w_mm is the compensated one
+    temperature: TemperatureStatement | None = None
+    measured_at_body_w_mm: list[float] | None = None
+
+
+class TemperatureStatement(_Open):
+    """What a result was measured at and whether it is reported at `reference_c` (°C): the
+    PLC's cell air and body temperatures (None: not valid), the body's expansion coefficient
+    (1/K) and the fixed point of its growth (W, mm); `reason` says why it was not compensated."""
+
+    cell_c: float | None
+    body_c: float | None
+    reference_c: float
+    compensated: bool
+    reason: str | None
+    expansion_per_c: float
+    fixed_point_w_mm: list[float]
 
 
 class CycleResult(_Open):
@@ -175,6 +216,7 @@ class CycleResult(_Open):
     finished: str
     verdict: Literal["OK", "NOK", "INCOMPLETE"]
     features: list[FeatureResult]
+    temperature: TemperatureStatement | None = None  # the body's (issue 17 item 5)
 
 
 class StatePublication(_Open):
@@ -217,6 +259,7 @@ class PromptPublication(_Open):
     points: int | None
     attempt: int
     redo_reason: str | None
+    picture: str | None = None  # the step's drawing: station/hmi/static/pictures/<picture>.svg
 
 
 class CalibrationSummary(_Open):
@@ -270,6 +313,39 @@ class SpcAlarm(_Open):
     baseline_n: int
 
 
+class DriftAlarm(_Open):
+    """`alarm/drift/<robot>`: the robot drifted beyond the threshold in `consecutive` checks
+    in a row since its calibration's reference: it needs recalibration (mm)."""
+
+    key: str
+    kind: Literal["drift"]
+    robot: str
+    t: str
+    drift_mm: float
+    threshold_mm: float
+    consecutive: int
+    calibration: str
+    reference_t: str
+    text: str
+
+
+class DriftStatus(_Open):
+    """A robot's last drift check in `status.drift` (mm): `kind` reference (the first after its
+    calibration, drift 0) or check; `ok` false once `consecutive` checks in a row are beyond
+    `threshold_mm` (recalibrate)."""
+
+    t: str
+    kind: Literal["reference", "check"]
+    trigger: str
+    calibration: str
+    drift_mm: float
+    u_mm: float
+    threshold_mm: float
+    beyond: bool
+    ok: bool
+    reference_t: str | None = None
+
+
 # --- replies (beside `"ok": true`) -----------------------------------------------------------
 
 
@@ -319,6 +395,13 @@ class StatusReply(_Open):
     devices_t: str
     calibrations: dict[str, CalibrationSummary | None]
     alarms: list[SpcAlarm] = Field(default_factory=list)  # the newest SPC alarms, oldest first
+    # per robot with a reference artefact: its last drift check (None before the first)
+    drift: dict[str, DriftStatus | None] = Field(default_factory=dict)
+
+
+class DriftCheckReply(_Open):
+    run_id: str
+    robots: list[str]
 
 
 class ErrorReply(_Open):
@@ -336,4 +419,5 @@ REPLIES: dict[str, type[BaseModel]] = {
     "activate": ActivateReply,
     "reset": ResetReply,
     "status": StatusReply,
+    "drift-check": DriftCheckReply,
 }

@@ -11,6 +11,7 @@ Result: H_w_s(j) per posture.
 
 from __future__ import annotations
 
+import asyncio
 from typing import Any
 
 import numpy as np
@@ -22,6 +23,7 @@ from station.calibration.cell import (
     measure_body_frame,
     target_nests_by_tracker,
 )
+from station.calibration.covariance import method1_covariances
 from station.calibration.errors import CalibrationError
 from station.calibration.instruments import Instruments, arm_key, probe_spheres, sensor_spheres
 from station.calibration.method1 import (
@@ -121,7 +123,7 @@ async def calibrate_robot(
         {"do": "mount", "robot": robot, "tool": "target"},
     )
     postures: dict[str, Any] = {}
-    for posture in cell.postures[robot]:
+    for posture in cell.posed_postures(robot):
         try:
             await ins.motion[robot].move_to(posture, MOVE_TIMEOUT_S)
         except DeviceError as exc:
@@ -164,7 +166,7 @@ async def calibrate_method1(
         raise CalibrationError(f"calibrate: unknown robot(s) {unknown}")
     body = await measure_body_frame(proc, ins, cell)
     per_robot = {r: await calibrate_robot(proc, ins, cell, r, body.H) for r in robots}
-    return {
+    record = {
         "method": "posture",
         "H_w_t": jsonable(body.H),
         "fiducial_residuals_mm": body.residuals_mm,
@@ -172,3 +174,6 @@ async def calibrate_method1(
         "workload": dict(ins.counts),
         "events": proc.events,
     }
+    # a few seconds of fits (the key frames' Monte Carlo): off the event loop
+    record["covariance"] = jsonable(await asyncio.to_thread(method1_covariances, record, cell))
+    return record

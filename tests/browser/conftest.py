@@ -33,6 +33,7 @@ CHROMIUM_ARGS = [
 ]
 VIEWPORT = {"width": 1280, "height": 800}
 TIMEOUT_S = 120.0 * float(os.environ.get("HMI_TEST_TIMEOUT_SCALE", "1"))
+SHOTS = os.environ.get("HMI_SCREENSHOTS")  # a directory: the tests save docs/img/hmi_*.png there
 USERS = {"olga": ("operator", "operator-pass-1"), "erik": ("engineer", "engineer-pass-1")}
 
 
@@ -94,10 +95,12 @@ class Hmi:
 def station(request, tmp_path_factory) -> Iterator[tuple[Stack, Hmi]]:
     """Router + station-sim (its operator acts but does not ack) + stationd + station-hmi.
 
-    The sim PLC presents the test module's `BODIES` bodies (default 20)."""
+    The sim PLC presents the test module's `BODIES` bodies (default 20), at its `TIME_SCALE`
+    (real seconds per device second; default 0.005)."""
     work = tmp_path_factory.mktemp("hmi")
     bodies = getattr(request.module, "BODIES", 20) + 5
-    stack = Stack(work, time_scale=0.005, bodies=bodies, sim_args=("--no-ack",))
+    scale = getattr(request.module, "TIME_SCALE", 0.005)
+    stack = Stack(work, time_scale=scale, bodies=bodies, sim_args=("--no-ack",))
     stack.start()
     hmi = None
     try:
@@ -141,6 +144,13 @@ def login(browser, hmi: Hmi, name: str):
     page.click("#login-submit")
     expect(page.locator("body")).to_have_attribute("data-ready", "1")
     return page
+
+
+def shot(page, name: str) -> None:
+    """Save the page as SHOTS/hmi_<name>.png when HMI_SCREENSHOTS is set."""
+    if SHOTS:
+        Path(SHOTS).mkdir(parents=True, exist_ok=True)
+        page.screenshot(path=str(Path(SHOTS) / f"hmi_{name}.png"))
 
 
 def post_from_page(page, name: str, payload: dict, csrf: bool = True) -> tuple[int, dict]:

@@ -9,6 +9,7 @@ after a re-delivery, and with bad input on the bus, which is quarantined.
 from __future__ import annotations
 
 import json
+import re
 from pathlib import Path
 
 import psycopg
@@ -228,3 +229,27 @@ def test_reconcile_fetches_a_result_whose_publication_was_lost(plant, dsn):
     )
     lost = s.make_result()  # stored at the station, never published (a dropped sample)
     wait_until(lambda: stored(dsn) == [lost["result_id"]], "the periodic backfill")
+
+
+def test_an_outage_longer_than_a_history_page_is_paged_back(plant, dsn):
+    """35 results made while the collector was down, history pages of 10: the backfill pages
+    back (`?limit=10;before=<id>`) until a page holds nothing new, and stores every one."""
+    mesh, stations = plant
+    s = stations["sides"]
+    for _ in range(3):
+        s.publish(s.make_result())  # before the collector: its start backfill brings them
+    mesh.start_collector(dsn, "--backfill-page", "10")
+    wait_until(lambda: set(stored(dsn)) == made(stations), "the first 3 results")
+    mesh.kill("collector")
+    for _ in range(35):
+        s.publish(s.make_result())  # nobody collects these live
+    mesh.start_collector(dsn, "--backfill-page", "10")
+    wait_until(lambda: set(stored(dsn)) == made(stations), "all 38 after the backfill")
+    assert len(stored(dsn)) == 38
+    (backfill,) = one(dsn, "SELECT count(*) FROM result WHERE source = 'backfill'")
+    assert backfill == 38
+    queued = [
+        int(n) for n in re.findall(r"station sides: (\d+) history records", mesh.log("collector"))
+    ]
+    assert queued[-1] == 35 + 4  # each result once (pages do not overlap), the calibrations
+    assert "Traceback" not in mesh.log("collector")
