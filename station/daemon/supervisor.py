@@ -101,7 +101,14 @@ class LatchedFaults:
         return reason
 
     async def reset(self) -> str | None:
-        """RESET to each robot in alarm; what is still latched afterwards (None: nothing)."""
+        """RESET to each robot in alarm, a fresh read of a PLC that reported a fault (the line
+        may have cleared it since the last heartbeat poll); what is still latched afterwards
+        (None: nothing)."""
+        if self.plc.fault is not None:
+            try:
+                await self.plc.read_line()
+            except DeviceError as exc:  # the fault as last read stands
+                log.warning("%s: reading the PLC block for reset: %s", self.plc.name, exc)
         for motion in self.robots:
             if motion.fault is not None:
                 try:

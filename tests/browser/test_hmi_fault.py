@@ -1,5 +1,6 @@
-"""A real FAULT through the page: a PLC fault code from the sim stops a cycle, the page shows the
-daemon's reason, an engineer resets it from the page and the station measures again."""
+"""A real FAULT through the page: a PLC fault code from the sim puts the idle station in FAULT
+(a latched line fault, docs/RELIABILITY.md), the page shows the daemon's reason, an engineer
+resets it from the page once the line has cleared it and the station measures again."""
 
 from __future__ import annotations
 
@@ -41,9 +42,7 @@ def test_engineer_resets_a_plc_fault_from_the_page(station, browser):
     expect(page.locator("#btn-reset")).to_be_disabled()  # reset is accepted in FAULT only
     plc_fault(stack, FAULT_CLAMP_FAILURE)
     try:
-        page.click("#btn-measure")
-        expect(page.locator("#cmd-message")).to_contain_text("measure accepted")
-        status = stack.wait_state("fault", TIMEOUT_S)
+        status = stack.wait_state("fault", TIMEOUT_S)  # seen while idle, no cycle needed
         assert FAULT_TEXT[FAULT_CLAMP_FAILURE] in status["reason"], status
         for p in (page, operator):
             expect(p.locator("#state")).to_have_text("fault")
