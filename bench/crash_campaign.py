@@ -25,7 +25,9 @@ from __future__ import annotations
 
 import json
 import random
+import signal
 import sqlite3
+import sys
 import tempfile
 import time
 from collections import Counter
@@ -120,6 +122,8 @@ class Campaign:
         s = self.wait("idle or fault", settled)
         if s["state"] == "idle":
             return "idle"
+        if "latched at the line PLC" in s["reason"]:
+            self.figures["plc_fault_reported_at_restart"] += 1
         how = "reset"
         if "line_plc" in s["reason"] and "device error" in s["reason"]:
             self.control({"device": "plc", "fault": "fault_code", "on": 0})
@@ -137,6 +141,10 @@ class Campaign:
 
         def accepted() -> dict[str, Any] | None:
             reply = self.stack.query("measure", timeout=2.0)
+            if reply and not reply["ok"] and "latched at the line PLC" in reply["error"]:
+                self.figures["measure_refused_plc_fault"] += 1  # seen after the idle check
+                self.back_to_idle()
+                return None
             if reply and not reply["ok"] and "not connected" not in reply["error"]:
                 raise RuntimeError(f"measure refused: {reply}")
             return reply if reply and reply["ok"] else None  # the PLC reconnects meanwhile
@@ -227,6 +235,7 @@ def main() -> int:
     p.add_argument("--sim", type=int, default=5, help="kills of station-sim")
     p.add_argument("--router", type=int, default=5, help="kills of the Zenoh router")
     args = p.parse_args()
+    signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))  # the stack is stopped on the way
     plan = ["stationd"] * args.daemon + ["sim"] * args.sim + ["router"] * args.router
     random.Random(args.seed).shuffle(plan)
     with tempfile.TemporaryDirectory(prefix="crash-") as tmp:

@@ -1,6 +1,13 @@
 """Fault matrix: every fault the sim can inject x phase (idle, mid-cycle, mid-calibration).
 
-`python -m bench.fault_matrix [--hold 2] [--only tracker,plc] [--json PATH]`
+Faults (`sim/<id>/control`): tracker beam_broken, not_stable, not_warmed_up, meteo_invalid,
+busy, silent, corrupt_checksum, repeat_count, garbage, unplugged; arm silent, corrupt_checksum,
+lose_points, garbage, unplugged; camera (r1) fail, silent, corrupt_crc, drop_connection;
+robot r1 can_silent, can_stale, can_bus_off, drive_fault, modbus_silent, modbus_drop, alarm,
+offline; PLC fault_code, modbus_drop.
+
+`python -m bench.fault_matrix [--hold 2] [--only tracker,plc] [--faults a,b] [--phases p,q]
+[--json PATH]`
 
 A Stack (router, station-sim, stationd, `station/tools/launch.py`); r1 is calibrated first
 (method 1, `posture`), so that a cycle measures r1's 17 features (the other robots are
@@ -24,6 +31,8 @@ from __future__ import annotations
 
 import json
 import re
+import signal
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -46,16 +55,23 @@ FAULTS: list[tuple[str, str, Any, Any, tuple[str, ...]]] = [
             "silent",
             "corrupt_checksum",
             "repeat_count",
+            "garbage",
+            "unplugged",
         )
     ],
     ("arm", "silent", True, False, ("arm",)),
     ("arm", "corrupt_checksum", True, False, ("arm",)),
     ("arm", "lose_points", 3, 0, ("arm",)),
+    ("arm", "garbage", True, False, ("arm",)),
+    ("arm", "unplugged", True, False, ("arm",)),
     *[
         ("camera.r1", f, True, False, ("camera_r1",))
         for f in ("fail", "silent", "corrupt_crc", "drop_connection")
     ],
     ("robot.r1", "can_silent", True, False, ("joints_r1",)),
+    ("robot.r1", "can_stale", True, False, ("joints_r1",)),
+    ("robot.r1", "can_bus_off", True, False, ("joints_r1",)),
+    ("robot.r1", "drive_fault", 3, None, ("joints_r1", "motion_r1")),
     ("robot.r1", "modbus_silent", True, False, ("motion_r1",)),
     ("robot.r1", "modbus_drop", True, None, ("motion_r1",)),
     ("robot.r1", "alarm", 17, None, ("motion_r1",)),
@@ -207,7 +223,9 @@ class Matrix:
             self.recover()
         return out
 
-    def run(self, only: set[str] | None) -> dict[str, Any]:
+    def run(
+        self, only: set[str] | None, faults: set[str] | None = None, phases: set[str] | None = None
+    ) -> dict[str, Any]:
         self.stack.start()
         sub = self.stack.session.declare_subscriber(
             self.stack.keys.progress,
@@ -216,13 +234,14 @@ class Matrix:
         cells = []
         try:
             assert self.stack.query("calibrate", {"method": "posture", "robots": ["r1"]})["ok"]
-            self.ended()
+            first = self.ended()
+            assert re.match(r"calibration \d+ stored", first["reason"]), first
             base = self.check_cycle()
             self.baseline_dev_mm = base.get("r1_max_dev_mm") or 0.0
             for device, fault, on, off, names in FAULTS:
-                if only and device.split(".")[0] not in only:
+                if (only and device.split(".")[0] not in only) or (faults and fault not in faults):
                     continue
-                for phase in PHASES:
+                for phase in [p for p in PHASES if not phases or p in phases]:
                     try:
                         cell = self.cell(device, fault, on, off, names, phase)
                     except (TimeoutError, AssertionError) as exc:
@@ -292,11 +311,21 @@ def main() -> int:
     p = parser(__doc__.splitlines()[0])
     p.add_argument("--hold", type=float, default=2.0, help="seconds a fault is held")
     p.add_argument("--only", default="", help="device kinds, e.g. tracker,plc")
+    p.add_argument("--faults", default="", help="fault names, e.g. modbus_silent,alarm")
+    p.add_argument("--phases", default="", help=f"a subset of {','.join(PHASES)}")
     p.add_argument("--markdown", type=Path, help="write the table here")
+    p.add_argument("--work", type=Path, help="run in this directory and keep it (logs)")
     args = p.parse_args()
-    only = set(args.only.split(",")) if args.only else None
-    with tempfile.TemporaryDirectory(prefix="faults-") as tmp:
-        out = Matrix(Path(tmp), args.hold).run(only)
+    signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))  # the stack is stopped on the way
+    only, faults, phases = (
+        set(a.split(",")) if a else None for a in (args.only, args.faults, args.phases)
+    )
+    if args.work:  # kept: the processes' logs stay there
+        args.work.mkdir(parents=True, exist_ok=True)
+        out = Matrix(args.work, args.hold).run(only, faults, phases)
+    else:
+        with tempfile.TemporaryDirectory(prefix="faults-") as tmp:
+            out = Matrix(Path(tmp), args.hold).run(only, faults, phases)
     table = markdown(out)
     print(table)
     if args.markdown:

@@ -139,7 +139,7 @@ class CalibrationRun:
 
     @property
     def aborted(self) -> str:
-        return f"calibration {self.run_id} aborted, nothing stored"
+        return f"calibration {self.run_id} aborted, nothing stored{self.procedure.not_restored()}"
 
     def abort(self) -> None:
         """Every prompt the procedure waits on is cancelled (its wait raises CancelledError)."""
@@ -149,9 +149,13 @@ class CalibrationRun:
         try:
             record = await self.method.run(self.procedure, self.instruments, self.cell, self.robots)
         except CalibrationError as exc:
-            raise RunFailed(f"{self.label} failed, nothing stored: {exc}") from None
+            left = await self._restore(str(exc))
+            raise RunFailed(f"{self.label} failed, nothing stored: {exc}{left}") from None
         finally:
             self.operator.cancel_all()
+        unfit = self._unfit()
+        if unfit:
+            raise RunFailed(f"{self.label} not stored: {unfit}")
         try:
             stored = self.store.add(self.method.name, self.robots, record)
         except (CalibrationStoreError, ValueError, sqlite3.Error) as exc:
@@ -160,3 +164,23 @@ class CalibrationRun:
         if self.then is not None:
             await self.then()
         return f"calibration {stored.id} stored"
+
+    def _unfit(self) -> str:
+        """Why the record must not be stored although the procedure passed: a robot whose
+        rod lacks its sensor or whose controller is in alarm now ("" when none)."""
+        problems = [f"{robot}: {state}" for robot, state in sorted(self.procedure.rods.items())]
+        for robot in self.robots:
+            motion = self.instruments.motion.get(robot)
+            fault = None if motion is None else motion.fault
+            if fault is not None:
+                problems.append(f"{robot}: controller alarm {fault[0]} ({fault[1]})")
+        return "; ".join(problems)
+
+    async def _restore(self, why: str) -> str:
+        """After a failure: the operator mounts back each sensor the run took off; returns
+        what is still not restored (a clause for the reason, "" when all is back)."""
+        try:
+            await self.procedure.restore(why)
+        except CalibrationError as exc:  # no acknowledgement: the rod stays as it was
+            log.error("%s: the cell was not restored: %s", self.label, exc)
+        return self.procedure.not_restored()

@@ -66,7 +66,7 @@ from station.daemon.operator import ZenohOperator
 from station.daemon.runs import CalibrationRun, CycleRun
 from station.daemon.sequencer import RunFailed, Sequencer
 from station.daemon.study import StudyRun
-from station.daemon.supervisor import LoopWatchdog, Supervisor
+from station.daemon.supervisor import LatchedFaults, LoopWatchdog, Supervisor
 from station.daemon.vision import VisionPool
 from station.devices import StationDrivers
 from station.quality.alarms import SpcMonitor
@@ -115,6 +115,9 @@ class StationDaemon:
             else None
         )
         self.sequencer = Sequencer(self._state_changed)
+        motions = [r.motion for r in self.drivers.robots.values()]
+        self.latched = LatchedFaults(self.drivers.plc, motions, self.sequencer.fault)
+        self.supervisor.watch_latched(self.latched, lambda: self.sequencer.state)
         self.vision: VisionPool | None = None  # started in start()
         self.zones = self._zone_plan()
         self._setups: tuple[dict[str, int], dict[str, RobotSetup]] | None = None  # by active ids
@@ -296,6 +299,9 @@ class StationDaemon:
 
     def _measure(self, command: MeasureCommand) -> MeasureReply:
         plc = self.drivers.plc
+        latched = self.latched.check(self.sequencer.state)
+        if latched is not None:
+            raise ValueError(f"measure refused: {latched}")
         if not plc.connected:
             raise ValueError(
                 f"the line PLC ({plc.name}) is not connected: {plc.health().last_error}"
@@ -346,6 +352,9 @@ class StationDaemon:
                 "([quality] study_min_runs)"
             )
         plc = self.drivers.plc
+        latched = self.latched.check(self.sequencer.state)
+        if latched is not None:
+            raise ValueError(f"study refused: {latched}")
         if not plc.connected:
             raise ValueError(
                 f"the line PLC ({plc.name}) is not connected: {plc.health().last_error}"
@@ -445,8 +454,12 @@ class StationDaemon:
         )
         return ActivateReply(robot=command.robot, calibration=summary)
 
-    def _reset(self, _command: EmptyCommand) -> ResetReply:
-        """Leave FAULT for idle, unless a device the fault was entered for is still gone."""
+    async def _reset(self, _command: EmptyCommand) -> ResetReply:
+        """Leave FAULT for idle (robots in alarm are sent RESET first), unless a device the
+        fault was entered for is still gone or a device still reports a latched fault."""
+        latched = await self.latched.reset()
+        if latched is not None:
+            raise ValueError(f"the fault persists: {latched}")
         gone = self.supervisor.disconnected(self.sequencer.fault_devices)
         if gone:
             errors = {d.name: d.health().last_error for d in self.drivers.all() if d.name in gone}

@@ -3,7 +3,9 @@ the outbox of committed results, and the systemd watchdog.
 
 Devices that do not answer at start are retried every RECONNECT_PERIOD_S (those that reconnect
 by themselves, `Device.reconnecting`, are left to it). The health snapshot is rebuilt every
-DEVICE_HEALTH_REFRESH_S.
+DEVICE_HEALTH_REFRESH_S, and with it the faults the line PLC and the robot controllers latch
+(`LatchedFaults`): an idle station that sees one goes to FAULT naming it, at start (the PLC
+driver reads the fault register as part of connecting) and after every reconnect.
 The outbox publishes every result the store holds as pending (after a commit, and every
 OUTBOX_PERIOD_S); one that cannot be published stays pending. A put made while the Zenoh
 session has no router is dropped without an error, so the outbox publishes only while the
@@ -26,7 +28,10 @@ from typing import Any
 
 from drivers.device import Device
 from drivers.errors import DeviceError
+from drivers.plc.interface import LinePlc
+from drivers.robot_motion.interface import RobotMotion
 from station.api.keys import StationKeys
+from station.api.models import State
 from station.calibration.procedure import jsonable
 from station.clock import utc_now
 from station.sdnotify import Notifier
@@ -40,6 +45,77 @@ LINK_DOUBT_S = 3.0  # puts this long before a link loss was seen are made again
 DEVICE_HEALTH_REFRESH_S = 0.2  # age limit of the device health that `status` reports
 
 Publish = Callable[[str, dict[str, Any]], None]
+
+
+class LatchedFaults:
+    """Faults a device latches, for the station's state (docs/RELIABILITY.md, "Latched
+    faults: the line PLC and the robot alarms").
+
+    The line PLC latches its fault (e.g. 20: the station heartbeat stopped while busy, as after
+    a crash of the daemon mid-body) until the line clears it; the register map has no way for
+    the station to clear it, and it must not: the body in the fixture is the line's to judge.
+    A robot controller latches its alarm until a RESET command, which the station sends when
+    the operator resets the station. An idle station that sees either goes to FAULT with it as
+    the reason; `measure` is refused meanwhile, and `reset` until every fault is cleared.
+    """
+
+    def __init__(
+        self,
+        plc: LinePlc,
+        robots: list[RobotMotion],
+        to_fault: Callable[[str, tuple[str, ...]], None],
+    ) -> None:
+        self.plc = plc
+        self.robots = robots
+        self.to_fault = to_fault
+
+    def reasons(self) -> dict[str, str]:
+        """Device name -> its latched fault as a reason (only the devices that have one)."""
+        out = {}
+        if (fault := self.plc.fault) is not None:
+            out[self.plc.name] = (
+                f"{self.plc.name}: device error {fault[0]}: {fault[1]} (latched at the line "
+                "PLC: cleared there, then reset)"
+            )
+        for motion in self.robots:
+            if (fault := motion.fault) is not None:
+                out[motion.name] = (
+                    f"{motion.name}: device error {fault[0]}: {fault[1]} (robot alarm: reset "
+                    "sends the controller RESET)"
+                )
+        return out
+
+    def reason(self) -> str | None:
+        """Every latched fault in one reason, None when there is none."""
+        return "; ".join(self.reasons().values()) or None
+
+    def check(self, state: State) -> str | None:
+        """In idle, FAULT for a latched fault; returns the reason (None: no fault)."""
+        reasons = self.reasons()
+        if not reasons:
+            return None
+        reason = "; ".join(reasons.values())
+        if state is State.IDLE:
+            log.error("latched device fault: %s", reason)
+            self.to_fault(reason, tuple(reasons))
+        return reason
+
+    async def reset(self) -> str | None:
+        """RESET to each robot in alarm, a fresh read of a PLC that reported a fault (the line
+        may have cleared it since the last heartbeat poll); what is still latched afterwards
+        (None: nothing)."""
+        if self.plc.fault is not None:
+            try:
+                await self.plc.read_line()
+            except DeviceError as exc:  # the fault as last read stands
+                log.warning("%s: reading the PLC block for reset: %s", self.plc.name, exc)
+        for motion in self.robots:
+            if motion.fault is not None:
+                try:
+                    await motion.reset_alarm()
+                except DeviceError as exc:  # a new alarm on the reply: still latched
+                    log.warning("%s: reset of the alarm: %s", motion.name, exc)
+        return self.reason()
 
 
 class Supervisor:
@@ -59,6 +135,7 @@ class Supervisor:
         self.notifier = notifier
         self.on_health = on_health
         self.health: tuple[str, dict[str, Any]] = ("", {})  # (as of, device -> health)
+        self.latched: tuple[LatchedFaults, Callable[[], State]] | None = None  # by the daemon
         self.publish: Publish | None = None
         self.linked: Callable[[], bool] = lambda: True
         self._recent: deque[tuple[float, str]] = deque()  # (monotonic time, result id) put
@@ -115,7 +192,15 @@ class Supervisor:
             except Exception:  # a bug here must not freeze the health that status shows
                 log.exception("device health refresh failed")
 
+    def watch_latched(self, watch: LatchedFaults, state: Callable[[], State]) -> None:
+        """Look at the latched device faults with every health refresh (`state`: the
+        station's)."""
+        self.latched = (watch, state)
+
     def refresh_health(self) -> None:
+        if self.latched is not None:
+            watch, state = self.latched
+            watch.check(state())
         health = {d.name: jsonable(d.health().as_dict()) for d in self.devices}
         self.health = (utc_now(), health)
         self.on_health()
