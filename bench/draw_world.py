@@ -9,6 +9,11 @@ artefact deviations at load) and redraws every explicit per-robot truth value be
 seed, with the spreads the base file's comments state: installation, link errors, zero offsets,
 rod, pin and sensor build errors, and the true link masses against the catalogue. Values whose
 spread is not one of these (designs, stiffness, noise figures) are copied unchanged.
+
+Each robot's `sensor_truth` (the unit's true camera, distortion and laser planes) is drawn with
+the tolerances of bench/bench_sensor_calibration.py's `perturbed_sensor` from its own stream
+(seed, 15), so that adding it leaves every other draw of a seed unchanged. `--sensors-only`
+redraws only those lines (how config/sim/world.toml's were written, with its seed 2009).
 """
 
 from __future__ import annotations
@@ -19,6 +24,9 @@ from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
+
+from bench.bench_sensor_calibration import perturbed_sensor
+from station.vision.sensor import load_sensor_model
 
 ROOT = Path(__file__).resolve().parents[1]
 # Catalogue masses of config/robots/up50n.toml (S, L, U, R, B, T; S carries none).
@@ -57,8 +65,39 @@ def draw_masses(rng: np.random.Generator) -> list[float]:
     return out
 
 
-def redraw(text: str, seed: int) -> str:
-    """The world file `text` with its seed and per-robot truth values drawn anew from `seed`."""
+def draw_sensor_truth(rng: np.random.Generator, nominal_file: Path) -> str:
+    """One unit's `sensor_truth` inline table: the nominal sensor perturbed within tolerance."""
+    c = perturbed_sensor(load_sensor_model(nominal_file), rng).model_dump()
+    cam = c["camera"]
+    keys = ("fx_px", "fy_px", "cx_px", "cy_px", "k1", "k2", "p1", "p2", "k3")
+    fields = [f"{k} = {round(float(cam[k]), 9)!r}" for k in keys]
+    planes = [
+        f'{{ name = "{p["name"]}", normal = {_vec(np.round(p["normal"], 9))}, '
+        f"offset_mm = {round(float(p['offset_mm']), 6)!r} }}"
+        for p in c["lasers"]
+    ]
+    return "{ " + ", ".join(fields) + ", lasers = [" + ", ".join(planes) + "] }"
+
+
+def redraw_sensors(text: str, seed: int, base_dir: Path) -> str:
+    """`text` with each robot's `sensor_truth` drawn anew from the stream (seed, 15); a robot
+    without one gets it after its `sensor_file` line."""
+    rng = np.random.default_rng([seed, 15])
+    out, sensor_file = [], None
+    for line in text.splitlines():
+        m = re.match(r"^(\w+) = (.*)$", line)
+        if m and m.group(1) == "sensor_truth":
+            continue
+        out.append(line)
+        if m and m.group(1) == "sensor_file":
+            sensor_file = base_dir / m.group(2).strip('"')
+            out.append(f"sensor_truth = {draw_sensor_truth(rng, sensor_file)}")
+    return "\n".join(out) + "\n"
+
+
+def redraw(text: str, seed: int, base_dir: Path = ROOT / "config/sim") -> str:
+    """The world file `text` with its seed and per-robot truth values drawn anew from `seed`
+    (`base_dir`: where the file's relative paths start)."""
     rng = np.random.default_rng(seed)
     masses = _vec(draw_masses(rng))
     draws: dict[str, Callable[[], str]] = {
@@ -92,7 +131,7 @@ def redraw(text: str, seed: int) -> str:
         else:
             out.append(line)
         i += 1
-    return "\n".join(out) + "\n"
+    return redraw_sensors("\n".join(out) + "\n", seed, base_dir)
 
 
 def main() -> None:
@@ -100,8 +139,14 @@ def main() -> None:
     p.add_argument("--seed", type=int, required=True)
     p.add_argument("--base", type=Path, default=ROOT / "config/sim/world.toml")
     p.add_argument("--out", type=Path, default=ROOT / "config/sim/world_b.toml")
+    p.add_argument("--sensors-only", action="store_true", help="redraw only sensor_truth")
     args = p.parse_args()
-    text = redraw(args.base.read_text(), args.seed)
+    if args.sensors_only:
+        text = redraw_sensors(args.base.read_text(), args.seed, args.base.parent)
+        args.out.write_text(text)
+        print(f"wrote {args.out}")
+        return
+    text = redraw(args.base.read_text(), args.seed, args.base.parent)
     header = (
         f"# SECOND REALISTIC WORLD: drawn by bench/draw_world.py --seed {args.seed} from "
         f"{args.base.name}; do not edit by hand.\n"

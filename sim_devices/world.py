@@ -16,12 +16,15 @@ from typing import Literal
 
 import numpy as np
 
+from sim_devices.board_render import BoardTruth, SensorTruth, load_board_truth, render_board
 from sim_devices.camera_render import render_hole, render_spheres, render_surface
+from sim_devices.sim_camera import SimLights
 from sim_devices.truth_robot import TruthRobot
 from sim_devices.world_config import (
     ArmSystematics,
     KeyGeometry,
     RobotTruth,
+    SensorUnitTruth,
     WorldConfig,
     load_world_config,
 )
@@ -105,11 +108,16 @@ class World:
             self.robots[rc.name] = RobotState(
                 truth=truth,
                 config=rc,
-                sensor=load_sensor_model(base_dir / rc.sensor_file),
+                sensor=true_sensor(load_sensor_model(base_dir / rc.sensor_file), rc.sensor_truth),
                 H_f_k=compose(rc.H_f_k_design.H, rc.H_f_k_error.H),
                 H_k_s=compose(rc.H_k_s_design.H, rc.H_k_s_error.H),
                 q_link_rad=q0.copy(),
                 q_reported_rad=q0.copy(),
+            )
+        self.board: BoardTruth | None = None
+        if config.boards_file is not None and config.board_truth_file is not None:
+            self.board = load_board_truth(
+                base_dir / config.boards_file, base_dir / config.board_truth_file
             )
         for name in self.robots:  # cameras render in worker threads: no lazy creation there
             self._rng(f"camera-{name}")
@@ -476,11 +484,49 @@ class World:
                 best, best_off = f, off
         return best
 
-    def render(self, name: str, exposure_us: float | None = None) -> np.ndarray:
-        """The image robot `name`'s sensor takes now at `exposure_us` (uint8, rows × columns)."""
+    def H_w_board(self, name: str) -> np.ndarray | None:
+        """True pose of the calibration board on the bench in robot `name`'s reach, or None."""
+        pose = self.robot(name).config.H_w_board
+        return None if pose is None or self.board is None else pose.H
+
+    def board_in_view(self, name: str) -> np.ndarray | None:
+        """H_s_b of the bench board when its centre lies in robot `name`'s working range and
+        image, else None."""
+        H_w_b = self.H_w_board(name)
+        if H_w_b is None or self.board is None or self.sensor_on_bench == name:
+            return None
+        sensor = self.robot(name).sensor
+        H_s_b = compose(invert(self.H_w_s(name)), H_w_b)
+        b = self.board
+        half = 0.5 * b.square_mm * np.array([b.squares_x, b.squares_y, 0.0])
+        c = transform_points(H_s_b, half)
+        wr, cam = sensor.working_range, sensor.camera
+        if not wr.min_z_mm < c[2] < wr.max_z_mm:
+            return None
+        u, v = cam.fx_px * c[0] / c[2] + cam.cx_px, cam.fy_px * c[1] / c[2] + cam.cy_px
+        return H_s_b if 0 <= u < cam.width_px and 0 <= v < cam.height_px else None
+
+    def render(
+        self, name: str, exposure_us: float | None = None, lights: SimLights | None = None
+    ) -> np.ndarray:
+        """The image robot `name`'s sensor takes now at `exposure_us` (uint8, rows × columns),
+        with the lights given (`laser`, `ring` on/off; None: both on)."""
         r = self.robot(name)
         rng = self._rng(f"camera-{name}")
         self.advance_clock(self.config.clock.image_s)
+        laser, ring = (True, True) if lights is None else (lights.laser, lights.ring)
+        H_s_b = self.board_in_view(name)
+        if H_s_b is not None:
+            assert self.board is not None
+            truth = SensorTruth.from_model(r.sensor)
+            return render_board(
+                truth, self.board, H_s_b, rng, exposure_us=exposure_us, laser=laser, ring=ring
+            )
+        exp = {
+            "exposure_us": exposure_us,
+            "ring_light_scale": float(ring),
+            "laser_scale": float(laser),
+        }
         H_s_w = invert(self.H_w_s(name))
         if self.sensor_on_bench == name:
             sp = self.artefacts.sphere_plate
@@ -488,7 +534,12 @@ class World:
             centres = transform_points(H_s_p, np.array(sp.centers_p_mm))
             plate = compose(H_s_p, translation((0.0, 0.0, PLATE_SURFACE_Z_MM)))
             return render_spheres(
-                r.sensor, centres, sp.radius_mm, rng, H_s_plate=plate, exposure_us=exposure_us
+                r.sensor,
+                centres,
+                sp.radius_mm,
+                rng,
+                H_s_plate=plate,
+                **exp,
             )
         if self.target_at == ("stand", name):
             t = self.artefacts.target
@@ -496,13 +547,21 @@ class World:
             centres = transform_points(H_s_g, np.array(t.spheres_g_mm))
             plate = compose(H_s_g, translation((0.0, 0.0, -t.sphere_radius_mm - 10.0)))
             return render_spheres(
-                r.sensor, centres, t.sphere_radius_mm, rng, H_s_plate=plate, exposure_us=exposure_us
+                r.sensor,
+                centres,
+                t.sphere_radius_mm,
+                rng,
+                H_s_plate=plate,
+                **exp,
             )
         feature = self.feature_in_view(name)
         if feature is None:
             # Nothing in the working range: the cell floor 2 m away.
             return render_surface(
-                r.sensor, translation((0.0, 0.0, 2000.0)) @ _facing(), rng, exposure_us=exposure_us
+                r.sensor,
+                translation((0.0, 0.0, 2000.0)) @ _facing(),
+                rng,
+                **exp,
             )
         assert self.body is not None
         H_s_h = compose(
@@ -510,9 +569,13 @@ class World:
         )
         if feature.kind == "hole":
             return render_hole(
-                r.sensor, H_s_h, self.body.diameters_mm[feature.id], rng, exposure_us=exposure_us
+                r.sensor,
+                H_s_h,
+                self.body.diameters_mm[feature.id],
+                rng,
+                **exp,
             )
-        return render_surface(r.sensor, H_s_h, rng, exposure_us=exposure_us)
+        return render_surface(r.sensor, H_s_h, rng, **exp)
 
 
 @dataclass(frozen=True)
@@ -542,6 +605,22 @@ class _ArmField:
     def __call__(self, P_a: np.ndarray) -> np.ndarray:
         arg = 2 * np.pi * (P_a @ self.directions.T) / self.wavelength_mm + self.phases
         return P_a * (1.0 + self.scale) + self.amplitudes_mm * np.sin(arg)
+
+
+def true_sensor(nominal: SensorModel, unit: SensorUnitTruth | None) -> SensorModel:
+    """The sensor as it is: the nominal file with the unit's true camera and laser planes."""
+    if unit is None:
+        return nominal
+    d = nominal.model_dump()
+    u = unit.model_dump()
+    lasers = u.pop("lasers")
+    d["camera"].update(u)
+    names = [p["name"] for p in d["lasers"]]
+    if sorted(names) != sorted(p["name"] for p in lasers):
+        got = [p["name"] for p in lasers]
+        raise WorldError(f"sensor_truth.lasers: expected planes {names}, got {got}")
+    d["lasers"] = lasers
+    return SensorModel.model_validate(d)
 
 
 def _facing() -> np.ndarray:

@@ -96,6 +96,30 @@ class BenchTruth(StrictModel):
     H_a_g: PoseConfig
 
 
+class LaserPlaneTruth(StrictModel):
+    """One true laser plane in S: points p with normal · p = offset_mm."""
+
+    name: str
+    normal: Vec3
+    offset_mm: float
+
+
+class SensorUnitTruth(StrictModel):
+    """One sensor unit as it is: camera (px), distortion and laser planes (replace the nominal
+    file's values; everything else, photometry and working range, is the nominal file's)."""
+
+    fx_px: Positive
+    fy_px: Positive
+    cx_px: float
+    cy_px: float
+    k1: float
+    k2: float
+    p1: float
+    p2: float
+    k3: float
+    lasers: list[LaserPlaneTruth] = Field(min_length=1)
+
+
 class RobotTruth(StrictModel):
     """One robot: install pose, link errors, compliance, repeatability and its tooling."""
 
@@ -122,6 +146,12 @@ class RobotTruth(StrictModel):
     H_k_s_design: PoseConfig = Field(description="sensor frame in its key frame, drawing")
     H_k_s_error: PoseConfig
     sensor_file: str
+    sensor_truth: SensorUnitTruth | None = Field(
+        default=None, description="the unit's true camera and laser planes (None: the file's)"
+    )
+    H_w_board: PoseConfig | None = Field(
+        default=None, description="calibration board on the bench in this robot's reach (in W)"
+    )
     flange_smr_f_mm: Vec3 = Field(description="SMR holder on the flange: SMR centre in F")
     calibration_joints_deg: tuple[float, float, float, float, float, float] = Field(
         description="posture where the sensor faces the sphere plate / fixed target"
@@ -238,6 +268,8 @@ class WorldConfig(StrictModel):
     station_config: str
     features_file: str
     artefacts_file: str
+    boards_file: str | None = Field(default=None, description="certified calibration boards")
+    board_truth_file: str | None = Field(default=None, description="the true board (sim only)")
     gravity_mm_s2: float = 9806.65
     tracker: TrackerTruth
     arm: ArmTruth
@@ -265,6 +297,11 @@ class WorldConfig(StrictModel):
         placed = {p.robot for p in self.arm.placements}
         if names - placed:
             raise ValueError(f"arm.placements: no placement for robot(s) {sorted(names - placed)}")
+        boards = [r.name for r in self.robots if r.H_w_board is not None]
+        if boards and (self.boards_file is None or self.board_truth_file is None):
+            raise ValueError(
+                f"robots {boards} have H_w_board: boards_file and board_truth_file are required"
+            )
         return self
 
 

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from sim_devices.postures import PostureError, make_programs, program_for
+from sim_devices.sim_camera import SimLights
 from sim_devices.world import BeamBlocked, World, WorldError
 from sim_devices.world_config import load_world_config
 from station.config import ConfigError
@@ -19,7 +20,13 @@ from station.geometry import (
     plane_basis,
     transform_points,
     transform_vectors,
+    translation,
 )
+from station.kinematics.ik import ik
+from station.kinematics.robot_model import load_robot_model
+from station.sensorcal.board import load_board
+from station.sensorcal.detect import detect_board
+from station.vision.sensor import load_sensor_model
 
 CONFIG = Path(__file__).resolve().parents[2] / "config"
 WORLD = CONFIG / "sim" / "world.toml"
@@ -325,3 +332,44 @@ def test_the_second_world_is_what_draw_world_makes():
             assert m_cat == 0.0 or 0.099 < abs(m / m_cat - 1.0) < 0.251
     assert wb.thermal == a.thermal
     assert wb.backlash == a.backlash
+
+
+def test_each_sensor_is_its_own_unit_within_tolerance(world):
+    nominal = load_sensor_model(CONFIG / "sensors" / "line_cross_v1.toml")
+    fx = []
+    for name, r in world.robots.items():
+        c, n = r.sensor.camera, nominal.camera
+        assert r.config.sensor_truth is not None, name
+        assert abs(c.fx_px / n.fx_px - 1) <= 0.005 and abs(c.fy_px / n.fy_px - 1) <= 0.0051
+        assert abs(c.cx_px - n.cx_px) <= 5 and abs(c.cy_px - n.cy_px) <= 5
+        for true, nom in zip(r.sensor.lasers, nominal.lasers, strict=True):
+            tilt = np.degrees(np.arccos(np.clip(np.dot(true.normal, nom.normal), -1, 1)))
+            assert 0 < tilt <= 0.1 + 1e-6, (name, true.name)
+        fx.append(c.fx_px)
+    assert len(set(fx)) == len(fx)  # every unit differs
+    ideal = World.from_file(CONFIG / "sim" / "world_ideal.toml")
+    assert all(r.sensor == nominal for r in ideal.robots.values())
+
+
+def _sensor_over_board(world: World, name: str) -> None:
+    """Move robot `name` (nominal model, IK) so that its sensor looks at its bench board."""
+    rc = world.robot(name).config
+    model = load_robot_model(WORLD.parent / rc.model_file)
+    H_f_s = compose(rc.H_f_k_design.H, rc.H_k_s_design.H)
+    H_b_s = translation((48.0, 40.0, -200.0))  # 200 mm above the board centre, facing it
+    H_b_f = compose(invert(rc.H_w_b_design.H), rc.H_w_board.H, H_b_s, invert(H_f_s))
+    q0 = model.joints_from_controller(np.radians(rc.calibration_joints_deg))
+    world.mount(name, "sensor")
+    world.move_robot(name, model.joints_to_controller(ik(model, H_b_f, q0, tool=np.eye(4)).q_rad))
+
+
+def test_the_bench_board_is_rendered_with_the_lights_asked_for(world):
+    _sensor_over_board(world, "r1")
+    assert world.board_in_view("r1") is not None
+    board = load_board(CONFIG / "boards.toml")
+    ring = world.render("r1", 600.0, lights=SimLights(laser=False, ring=True))
+    assert len(detect_board(ring, board, "v").ids) >= 40
+    stripes = world.render("r1", 300.0, lights=SimLights(laser=True, ring=False))
+    dark = np.percentile(stripes, 50)
+    assert dark < 20 and stripes.max() > dark + 80  # no ring light, bright stripes
+    assert world.board_in_view("r2") is None  # r2 looks elsewhere
