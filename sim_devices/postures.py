@@ -15,7 +15,10 @@ Calibration postures (table `calibration_postures`; the station's
 - 1101-1110: joint 2 alone from −20° to 40°, the other joints at posture 1000 (base frame);
 - 2001-2100: the method-2c campaign: 100 poses chosen D-optimally (`plan_campaign`, nominal
   model) within ±30° per joint of the robot's measuring postures, for an SMR in nest N4 of the
-  target mounted on the rod (position from the drawings).
+  target mounted on the rod (position from the drawings);
+- 3001-3015: the sensor-calibration views over the robot's bench board, one per view of
+  `plan_views` (station/sensorcal/planning.py), from the board's set-up drawing and the nominal
+  rod and sensor mounting (robots without a bench board have none).
 
     python -m sim_devices.postures --world config/sim/world.toml --out config/sim/programs.toml
 """
@@ -34,6 +37,8 @@ from station.features import Feature, load_features
 from station.geometry import compose, invert, make_transform, plane_basis, rot_z, transform_points
 from station.kinematics import IKError, RobotKinematics, ik
 from station.kinematics.robot_model import load_robot_model
+from station.sensorcal.board import CharucoSection, load_board
+from station.sensorcal.planning import plan_views
 from station.toml_out import toml_document
 from station.vision.sensor import load_sensor_model
 
@@ -46,6 +51,7 @@ JOINT1_SWEEP = (1001, np.linspace(-45.0, 45.0, 10))  # first posture number, joi
 JOINT2_SWEEP = (1101, np.linspace(-20.0, 40.0, 10))  # first posture number, joint 2 (deg)
 CAMPAIGN_FIRST, CAMPAIGN_POSES, CAMPAIGN_SPREAD_DEG, CAMPAIGN_SEED = 2001, 100, 30.0, 0
 CAMPAIGN_NEST = 3  # N4
+SENSOR_VIEWS_FIRST = 3001
 TARGET_G_IN_KEY_MM = (0.0, 0.0, 62.0)  # the target drawing: target frame in its key frame
 
 
@@ -130,7 +136,11 @@ def _row(robot: str, posture: int, purpose: str, q_ctrl_deg: np.ndarray) -> dict
 
 
 def calibration_program_for(
-    robot: RobotTruth, measuring: list[dict[str, object]], nest_g_mm: np.ndarray, base: Path
+    robot: RobotTruth,
+    measuring: list[dict[str, object]],
+    nest_g_mm: np.ndarray,
+    base: Path,
+    board: CharucoSection | None = None,
 ) -> list[dict[str, object]]:
     """Calibration postures of one robot (see the module docstring), controller joints (deg)."""
     model = load_robot_model(base / robot.model_file)
@@ -153,6 +163,29 @@ def calibration_program_for(
     )
     for k, q in enumerate(np.degrees(plan.q_ctrl_rad)):
         rows.append(_row(robot.name, CAMPAIGN_FIRST + k, "campaign", q))
+    return rows + sensor_view_program_for(robot, board, base)
+
+
+def sensor_view_program_for(
+    robot: RobotTruth, board: CharucoSection | None, base: Path
+) -> list[dict[str, object]]:
+    """The sensor-calibration views of one robot: H_w_s = board drawing · planned H_b_s, the
+    flange by the nominal rod and sensor mounting, IK on the nominal model (controller, deg)."""
+    if robot.H_w_board_design is None or board is None:
+        return []
+    model = load_robot_model(base / robot.model_file)
+    H_f_s = compose(robot.H_f_k_design.H, robot.H_k_s_design.H)
+    H_b_w = invert(robot.H_w_b_design.H)
+    q = model.joints_from_controller(np.radians(robot.calibration_joints_deg))
+    rows = []
+    for k, view in enumerate(plan_views(load_sensor_model(base / robot.sensor_file), board)):
+        H_b_f = compose(H_b_w, robot.H_w_board_design.H, view.H_b_s, invert(H_f_s))
+        try:
+            q = ik(model, H_b_f, q, tool=np.eye(4)).q_rad
+        except IKError as exc:
+            raise PostureError(f"{robot.name}: sensor view {view.name}: {exc}") from None
+        q_ctrl = np.degrees(model.joints_to_controller(q))
+        rows.append(_row(robot.name, SENSOR_VIEWS_FIRST + k, f"sensor_{view.name}", q_ctrl))
     return rows
 
 
@@ -161,10 +194,11 @@ def make_calibration_programs(
 ) -> list[dict[str, object]]:
     """Calibration postures of every robot, given the measuring postures (`make_programs`)."""
     nest = np.array(load_artefacts(base / world.artefacts_file).target.nests_g_mm[CAMPAIGN_NEST])
+    board = None if world.boards_file is None else load_board(base / world.boards_file)
     rows = []
     for robot in world.robots:
         mine = [m for m in measuring if m["robot"] == robot.name]
-        rows += calibration_program_for(robot, mine, nest, base)
+        rows += calibration_program_for(robot, mine, nest, base, board)
     return rows
 
 

@@ -486,8 +486,11 @@ class World:
 
     def H_w_board(self, name: str) -> np.ndarray | None:
         """True pose of the calibration board on the bench in robot `name`'s reach, or None."""
-        pose = self.robot(name).config.H_w_board
-        return None if pose is None or self.board is None else pose.H
+        rc = self.robot(name).config
+        if rc.H_w_board_design is None or self.board is None:
+            return None
+        error = np.eye(4) if rc.H_w_board_error is None else rc.H_w_board_error.H
+        return compose(rc.H_w_board_design.H, error)
 
     def board_in_view(self, name: str) -> np.ndarray | None:
         """H_s_b of the bench board when its centre lies in robot `name`'s working range and

@@ -149,8 +149,11 @@ class RobotTruth(StrictModel):
     sensor_truth: SensorUnitTruth | None = Field(
         default=None, description="the unit's true camera and laser planes (None: the file's)"
     )
-    H_w_board: PoseConfig | None = Field(
+    H_w_board_design: PoseConfig | None = Field(
         default=None, description="calibration board on the bench in this robot's reach (in W)"
+    )
+    H_w_board_error: PoseConfig | None = Field(
+        default=None, description="how the board truly lies against its set-up drawing"
     )
     flange_smr_f_mm: Vec3 = Field(description="SMR holder on the flange: SMR centre in F")
     calibration_joints_deg: tuple[float, float, float, float, float, float] = Field(
@@ -297,10 +300,10 @@ class WorldConfig(StrictModel):
         placed = {p.robot for p in self.arm.placements}
         if names - placed:
             raise ValueError(f"arm.placements: no placement for robot(s) {sorted(names - placed)}")
-        boards = [r.name for r in self.robots if r.H_w_board is not None]
+        boards = [r.name for r in self.robots if r.H_w_board_design is not None]
         if boards and (self.boards_file is None or self.board_truth_file is None):
             raise ValueError(
-                f"robots {boards} have H_w_board: boards_file and board_truth_file are required"
+                f"robots {boards} have H_w_board_design: boards_file, board_truth_file required"
             )
         return self
 

@@ -47,14 +47,18 @@ class CalibrationPostures(StrictModel):
     max_identification_rms_mm: float = Field(gt=0, description="campaign residual limit")
     handeye_placements: int = Field(ge=1, description="method 2c: target-stand placements")
     target_view_s_g: PoseConfig = Field(description="target on its stand in S (set-up drawing)")
+    sensor_views: PostureRange | None = Field(
+        default=None, description="method sensor: the taught views over the bench board"
+    )
 
     @model_validator(mode="after")
     def _disjoint(self) -> CalibrationPostures:
         if self.joint1_sweep.count < MIN_POINTS or self.joint2_sweep.count < MIN_POINTS:
             raise ValueError(f"joint sweeps need at least {MIN_POINTS} postures each")
         seen: dict[int, str] = {self.calibration_posture: "calibration_posture"}
-        for name in ("joint1_sweep", "joint2_sweep", "campaign"):
-            for n in getattr(self, name).numbers():
+        for name in ("joint1_sweep", "joint2_sweep", "campaign", "sensor_views"):
+            numbers = getattr(self, name)
+            for n in [] if numbers is None else numbers.numbers():
                 if n in seen:
                     raise ValueError(f"{name}: posture {n} is also in {seen[n]}")
                 seen[n] = name

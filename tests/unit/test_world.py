@@ -357,7 +357,7 @@ def _sensor_over_board(world: World, name: str) -> None:
     model = load_robot_model(WORLD.parent / rc.model_file)
     H_f_s = compose(rc.H_f_k_design.H, rc.H_k_s_design.H)
     H_b_s = translation((48.0, 40.0, -200.0))  # 200 mm above the board centre, facing it
-    H_b_f = compose(invert(rc.H_w_b_design.H), rc.H_w_board.H, H_b_s, invert(H_f_s))
+    H_b_f = compose(invert(rc.H_w_b_design.H), rc.H_w_board_design.H, H_b_s, invert(H_f_s))
     q0 = model.joints_from_controller(np.radians(rc.calibration_joints_deg))
     world.mount(name, "sensor")
     world.move_robot(name, model.joints_to_controller(ik(model, H_b_f, q0, tool=np.eye(4)).q_rad))
