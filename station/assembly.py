@@ -27,6 +27,7 @@ from station.config.calibration_postures import CalibrationPostures, load_calibr
 from station.devices import RobotDrivers, StationDrivers, build_drivers
 from station.features import FeatureList, load_features
 from station.kinematics import RobotModel, load_robot_model
+from station.sensorcal.board import load_board
 from station.store.calibrations import CalibrationStore
 from station.store.results import ResultStore
 from station.vision.sensor import SensorModel, load_sensor_model
@@ -86,6 +87,7 @@ class Station:
         sensors = {r.name: load_sensor_model(base / r.sensor_file) for r in config.robots}
         models = {r.name: load_robot_model(base / r.model_file) for r in config.robots}
         postures = load_calibration_postures(base / cp_file) if cp_file else None
+        board = load_board(base / config.boards_file) if config.boards_file else None
         measuring = {r.name: [f.posture for f in features.for_robot(r.name)] for r in config.robots}
         state = state_dir if state_dir is not None else base / config.station.state_dir
         return cls(
@@ -96,7 +98,7 @@ class Station:
             sensors=sensors,
             models=models,
             calibration_postures=postures,
-            cell=CellData(artefacts, sensors, measuring, models, postures),
+            cell=CellData(artefacts, sensors, measuring, models, postures, board),
             drivers=drivers,
             calibrations=CalibrationStore(state / "calibrations.sqlite"),
             results=ResultStore(state / "results.sqlite"),

@@ -30,11 +30,13 @@ RUNNING_STATES = frozenset(
 
 
 class CalibrationMethod(StrEnum):
-    """Method 1 (a pose per posture), 2 (kinematic model) and 2c (with compliance)."""
+    """Method 1 (a pose per posture), 2 (kinematic model) and 2c (with compliance): global
+    calibrations; "sensor": each sensor's own camera and laser planes (a local calibration)."""
 
     POSTURE = "posture"
     KINEMATIC = "kinematic"
     KINEMATIC_COMPENSATED = "kinematic_compensated"
+    SENSOR = "sensor"
 
 
 class _Strict(BaseModel):

@@ -11,6 +11,7 @@ from station.calibration.procedure import Procedure
 from station.calibration.tracker_frames import RegisteredFrame, body_frame, target_frame
 from station.config.calibration_postures import CalibrationPostures
 from station.kinematics import RobotModel
+from station.sensorcal.board import CharucoSection
 from station.vision.sensor import SensorModel
 
 MOVE_TIMEOUT_S = 120.0
@@ -19,13 +20,15 @@ MOVE_TIMEOUT_S = 120.0
 @dataclass(frozen=True)
 class CellData:
     """What the station knows of its cell: certificates, sensor models, measuring postures;
-    for the kinematic methods also the robot models and the calibration postures."""
+    for the kinematic methods also the robot models and the calibration postures; for the
+    sensor method the certified calibration board."""
 
     artefacts: ArtefactConfig
     sensors: dict[str, SensorModel]
     postures: dict[str, list[int]]
     models: dict[str, RobotModel] = field(default_factory=dict)
     calibration_postures: CalibrationPostures | None = None
+    board: CharucoSection | None = None
 
 
 async def measure_body_frame(proc: Procedure, ins: Instruments, cell: CellData) -> RegisteredFrame:

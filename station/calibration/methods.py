@@ -7,6 +7,10 @@ Method 1 ("posture"): the pose H_w_s stored for each measuring posture. Methods 
 ("kinematic", "kinematic_compensated"): H_w_b · FK(q) · H_f_s with the joints read at the
 posture, from the record's `Method2Calibration` (nominal or identified model). Frames: W body,
 S sensor (docs/zenoh-api.md, station/calibration).
+
+Method "sensor" is a local calibration: each robot's camera and laser planes
+(`SensorCalibrationRecord`), used by the vision, never a pose source; the store activates it
+apart from the global calibration (station/store/calibrations.py).
 """
 
 from __future__ import annotations
@@ -29,7 +33,9 @@ from station.calibration.method2_procedure import (
     calibrate_kinematic_compensated,
 )
 from station.calibration.procedure import Procedure
+from station.calibration.sensor_procedure import calibrate_sensors
 from station.config import describe_error, dotted_path
+from station.sensorcal.record import SensorCalibrationRecord
 
 PoseSource = Callable[[int, np.ndarray], np.ndarray]
 """(posture number, joints read in rad, controller convention) -> H_w_s (mm)."""
@@ -65,6 +71,21 @@ class KinematicRobot(_Record):
 class KinematicRecord(_Record):
     method: Literal["kinematic", "kinematic_compensated"]
     robots: dict[str, KinematicRobot]
+
+
+class SensorRobot(_Record):
+    sensor: SensorCalibrationRecord
+
+
+class SensorRecord(_Record):
+    method: Literal["sensor"]
+    robots: dict[str, SensorRobot]
+
+
+def _no_poses(robot: str, _record: SensorRecord) -> PoseSource:
+    raise CalibrationError(
+        f"{robot}: a sensor calibration gives no sensor pose; a global calibration does"
+    )
 
 
 def _posture_poses(robot: str, record: PostureRecord) -> PoseSource:
@@ -142,6 +163,7 @@ METHODS: dict[str, Method] = {
             KinematicRecord,
             _model_poses,
         ),
+        Method(CalibrationMethod.SENSOR, calibrate_sensors, SensorRecord, _no_poses),
     )
 }
 

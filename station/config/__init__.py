@@ -279,6 +279,7 @@ class StationConfig(StrictModel):
     artefacts_file: str
     devices: StationDevices | None = None
     calibration_postures_file: str | None = None
+    boards_file: str | None = None
     zenoh: ZenohSection = ZenohSection()
     cycle: CycleSection = CycleSection()
     quality: QualitySection = QualitySection()
@@ -306,6 +307,7 @@ def load_station_config(path: str | Path) -> StationConfig:
                 missing.append(f"{path}: robots[{i}].{field}: file not found: {base / ref}")
     optional = {
         "calibration_postures_file": config.calibration_postures_file,
+        "boards_file": config.boards_file,
         "zenoh.config_file": config.zenoh.config_file,
     }
     named = {"features_file": config.features_file, "artefacts_file": config.artefacts_file}

@@ -3,9 +3,11 @@
 A record is one successful calibration procedure: its method, the robots it covers, every raw
 instrument measurement, the intermediate transforms, residuals, operator acknowledgements,
 timestamps and the software version, as one JSON document. Records are never changed or deleted
-(triggers refuse it). Each robot has at most one active calibration; switching is an explicit
-act that is itself logged. A record is written in one transaction, so a crash leaves either the
-old state or the new record complete, never a part of it.
+(triggers refuse it). Each robot has at most one active global calibration (table `active`) and
+at most one active sensor calibration (method "sensor", table `active_sensor`): a sensor record
+never replaces the global one, nor the other way round. Switching either is an explicit act that
+is itself logged (`activations`). A record is written in one transaction, so a crash leaves
+either the old state or the new record complete, never a part of it.
 """
 
 from __future__ import annotations
@@ -42,6 +44,11 @@ CREATE TABLE IF NOT EXISTS active (
     calibration_id INTEGER NOT NULL REFERENCES calibrations(id),
     since_utc TEXT NOT NULL
 );
+CREATE TABLE IF NOT EXISTS active_sensor (
+    robot TEXT PRIMARY KEY,
+    calibration_id INTEGER NOT NULL REFERENCES calibrations(id),
+    since_utc TEXT NOT NULL
+);
 CREATE TABLE IF NOT EXISTS activations (
     seq INTEGER PRIMARY KEY AUTOINCREMENT,
     robot TEXT NOT NULL,
@@ -54,6 +61,14 @@ BEGIN SELECT RAISE(ABORT, 'calibration records are immutable'); END;
 CREATE TRIGGER IF NOT EXISTS calibrations_immutable_d BEFORE DELETE ON calibrations
 BEGIN SELECT RAISE(ABORT, 'calibration records are immutable'); END;
 """
+
+
+SENSOR_METHODS = frozenset({"sensor"})
+"""Methods that calibrate the sensor itself (activated in `active_sensor`)."""
+
+
+def _active_table(method: str) -> str:
+    return "active_sensor" if method in SENSOR_METHODS else "active"
 
 
 class CalibrationStoreError(RuntimeError):
@@ -119,17 +134,17 @@ class CalibrationStore:
                 ).fetchone()
                 c.execute("INSERT INTO calibration_robots VALUES (?, ?, ?)", (cid, robot, last + 1))
                 if activate:
-                    self._activate(robot, cid, now, f"new calibration {cid}")
+                    self._activate(robot, cid, method, now, f"new calibration {cid}")
             c.execute("COMMIT")
         except BaseException:
             c.execute("ROLLBACK")
             raise
         return self.get(cid)
 
-    def _activate(self, robot: str, cid: int, now: str, reason: str) -> None:
+    def _activate(self, robot: str, cid: int, method: str, now: str, reason: str) -> None:
         self._conn.execute(
-            "INSERT INTO active VALUES (?, ?, ?) ON CONFLICT(robot) DO UPDATE SET "
-            "calibration_id = excluded.calibration_id, since_utc = excluded.since_utc",
+            f"INSERT INTO {_active_table(method)} VALUES (?, ?, ?) ON CONFLICT(robot) DO UPDATE "
+            "SET calibration_id = excluded.calibration_id, since_utc = excluded.since_utc",
             (robot, cid, now),
         )
         self._conn.execute(
@@ -138,9 +153,11 @@ class CalibrationStore:
         )
 
     def activate(self, robot: str, calibration_id: int, reason: str) -> None:
-        """Make an existing calibration the active one of `robot` (an explicit, logged act)."""
+        """Make an existing calibration the active one of `robot` (an explicit, logged act):
+        the active sensor calibration for method "sensor", else the active global one."""
         covered = self._conn.execute(
-            "SELECT 1 FROM calibration_robots WHERE calibration_id = ? AND robot = ?",
+            "SELECT c.method FROM calibration_robots cr JOIN calibrations c ON c.id = "
+            "cr.calibration_id WHERE cr.calibration_id = ? AND cr.robot = ?",
             (calibration_id, robot),
         ).fetchone()
         if covered is None:
@@ -149,7 +166,7 @@ class CalibrationStore:
             )
         self._conn.execute("BEGIN IMMEDIATE")
         try:
-            self._activate(robot, calibration_id, utc_now(), reason)
+            self._activate(robot, calibration_id, covered[0], utc_now(), reason)
             self._conn.execute("COMMIT")
         except BaseException:
             self._conn.execute("ROLLBACK")
@@ -178,11 +195,13 @@ class CalibrationStore:
             cid, method, tuple(json.loads(robots)), versions, created, version, json.loads(text)
         )
 
-    def active_summaries(self) -> dict[str, dict[str, Any]]:
-        """Robot -> summary of its active calibration, without reading the records' data."""
+    def active_summaries(self, sensor: bool = False) -> dict[str, dict[str, Any]]:
+        """Robot -> summary of its active global (or, `sensor`, sensor) calibration, without
+        reading the records' data."""
+        table = "active_sensor" if sensor else "active"
         rows = self._conn.execute(
             "SELECT a.robot, c.id, c.method, c.robots, c.created_utc, c.software_version, "
-            "cr.version FROM active a JOIN calibrations c ON c.id = a.calibration_id "
+            f"cr.version FROM {table} a JOIN calibrations c ON c.id = a.calibration_id "
             "JOIN calibration_robots cr ON cr.calibration_id = c.id AND cr.robot = a.robot"
         ).fetchall()
         return {
@@ -198,9 +217,16 @@ class CalibrationStore:
         }
 
     def active(self, robot: str) -> CalibrationRecord | None:
-        """The active calibration of `robot`, or None."""
+        """The active global calibration of `robot`, or None."""
         row = self._conn.execute(
             "SELECT calibration_id FROM active WHERE robot = ?", (robot,)
+        ).fetchone()
+        return None if row is None else self.get(row[0])
+
+    def active_sensor(self, robot: str) -> CalibrationRecord | None:
+        """The active sensor calibration of `robot` (method "sensor"), or None."""
+        row = self._conn.execute(
+            "SELECT calibration_id FROM active_sensor WHERE robot = ?", (robot,)
         ).fetchone()
         return None if row is None else self.get(row[0])
 

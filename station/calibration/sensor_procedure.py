@@ -1,0 +1,108 @@
+"""The guided sensor calibration (method "sensor"): each robot's camera and laser planes.
+
+Per robot: the operator mounts the sensor on the rod and sets the calibration board on the
+bench beside the robot (its drawing is where the views were taught); the robot carries the
+sensor through the taught views (`sensor_views` of config/calibration_postures.toml, one per
+view of station/sensorcal/planning.py's `plan_views`); at each view two frames: the board with
+the ring light only and the stripes with the laser only. `calibrate_sensor` fits intrinsics,
+distortion and both laser planes; the views it refuses (board not found, reprojection outlier)
+are captured again and the fit redone, at most `Procedure.max_attempts` times. The record holds
+one `SensorCalibrationRecord` per robot; nothing is stored when a robot fails.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from drivers.camera.interface import Lights
+from drivers.errors import DeviceError
+from station.calibration.cell import MOVE_TIMEOUT_S, CellData
+from station.calibration.errors import CalibrationError
+from station.calibration.instruments import Instruments
+from station.calibration.procedure import Procedure
+from station.sensorcal.calibrate import CapturedView, calibrate_sensor
+from station.sensorcal.errors import SensorCalibrationError
+
+RING = Lights(laser=False, ring=True)
+LASER = Lights(laser=True, ring=False)
+RING_EXPOSURE_US = 600.0  # white board squares about 180 DN (bench/bench_sensor_calibration.py)
+LASER_EXPOSURE_US = 300.0  # stripe peak on white about 140 DN, no clipping
+
+
+async def _capture(
+    ins: Instruments, robot: str, step: str, lights: Lights, exposure_us: float
+) -> Any:
+    try:
+        frame = await ins.cameras[robot].capture(exposure_us=exposure_us, lights=lights)
+    except DeviceError as exc:
+        raise CalibrationError(f"{step}: camera of {robot}: {exc}") from None
+    ins.counts["images"] += 1
+    return frame
+
+
+async def capture_view(
+    proc: Procedure, ins: Instruments, robot: str, name: str, posture: int
+) -> CapturedView:
+    """Move `robot` to the view's posture; the ring-light and the laser frame there."""
+    step = f"{robot}.sensor.{name}"
+    try:
+        await ins.motion[robot].move_to(posture, MOVE_TIMEOUT_S)
+    except DeviceError as exc:
+        raise CalibrationError(f"{step}: move to posture {posture}: {exc}") from None
+    ins.counts["moves"] += 1
+    ring = await _capture(ins, robot, step, RING, RING_EXPOSURE_US)
+    laser = await _capture(ins, robot, step, LASER, LASER_EXPOSURE_US)
+    proc.log("sensor", step, posture=posture, sequences=[ring.sequence, laser.sequence])
+    return CapturedView(name=name, ring_image=ring.image, laser_image=laser.image)
+
+
+async def calibrate_sensor_robot(
+    proc: Procedure, ins: Instruments, cell: CellData, robot: str
+) -> dict[str, Any]:
+    """Method sensor for one robot: its `SensorCalibrationRecord` (as a dict) and the views."""
+    postures = cell.calibration_postures
+    if postures is None or postures.sensor_views is None:
+        raise CalibrationError(
+            "calibration_postures.sensor_views: not configured (the taught sensor views)"
+        )
+    if cell.board is None:
+        raise CalibrationError("boards_file: no calibration board configured (station.toml)")
+    await proc.ask(
+        f"{robot}.sensor.mount",
+        f"Mount the sensor on {robot} and set the calibration board on the bench beside it",
+        {"do": "mount", "robot": robot, "tool": "sensor"},
+    )
+    by_name = {f"v{k:02d}": n for k, n in enumerate(postures.sensor_views.numbers())}
+    views = {name: await capture_view(proc, ins, robot, name, n) for name, n in by_name.items()}
+
+    async def attempt() -> Any:
+        try:
+            return calibrate_sensor(list(views.values()), cell.sensors[robot], cell.board)
+        except SensorCalibrationError as exc:
+            for name in exc.views:  # captured again for the next attempt
+                if name in by_name:
+                    views[name] = await capture_view(proc, ins, robot, name, by_name[name])
+            raise CalibrationError(f"{robot}.sensor: {exc}") from None
+
+    record = await proc.retry(f"{robot}.sensor", attempt)
+    proc.log(
+        "result",
+        f"{robot}.sensor",
+        reprojection_rms_px=record.reprojection_rms_px,
+        method=record.method,
+        views=list(record.views),
+    )
+    return {"sensor": record.model_dump(mode="json"), "postures": by_name}
+
+
+async def calibrate_sensors(
+    proc: Procedure, ins: Instruments, cell: CellData, robots: list[str]
+) -> dict[str, Any]:
+    """Method sensor for `robots`, one after the other: the complete record."""
+    per_robot = {r: await calibrate_sensor_robot(proc, ins, cell, r) for r in robots}
+    return {
+        "method": "sensor",
+        "robots": per_robot,
+        "events": proc.events,
+        "workload": dict(ins.counts),
+    }
