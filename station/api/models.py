@@ -237,6 +237,7 @@ class CalibrationPublication(_Open):
 
     robot: str
     calibration: CalibrationSummary | None
+    sensor_calibration: CalibrationSummary | None = None
 
 
 class CalibrationHistoryEntry(_Open):
@@ -321,6 +322,8 @@ class StatusReply(_Open):
     devices_t: str
     calibrations: dict[str, CalibrationSummary | None]
     alarms: list[SpcAlarm] = Field(default_factory=list)  # the newest SPC alarms, oldest first
+    sensor_calibrations: dict[str, CalibrationSummary | None] = Field(default_factory=dict)
+    warnings: list[str] = Field(default_factory=list)
 
 
 class ErrorReply(_Open):

@@ -142,6 +142,15 @@ def status_text(status: Mapping[str, Any], station: str) -> str:
             f"  {str(r).ljust(width)}  {'none' if s is None else brief(s)}"
             for r, s in sorted(calibrations.items())
         ]
+    sensors = status.get("sensor_calibrations") or {}
+    if sensors:
+        lines.append("active sensor calibrations:")
+        width = max(len(str(r)) for r in sensors)
+        lines += [
+            f"  {str(r).ljust(width)}  {'none (nominal sensor file)' if s is None else brief(s)}"
+            for r, s in sorted(sensors.items())
+        ]
+    lines += [f"warning: {w}" for w in status.get("warnings") or []]
     alarms = status.get("alarms") or []
     if alarms:
         lines.append(f"SPC alarms (newest {len(alarms)}, newest last):")

@@ -78,6 +78,26 @@ def _log_workers(started: asyncio.Future[list[int]]) -> None:
     log.info("vision workers up (pids %s)", started.result())
 
 
+def calibration_warnings(
+    calibrations: dict[str, CalibrationSummary | None],
+    sensors: dict[str, CalibrationSummary | None],
+) -> list[str]:
+    """What `status` warns about per robot: no sensor calibration (the vision measures with the
+    nominal sensor file), or a global calibration made before the active sensor calibration
+    (the order is sensor, then global: the global one was measured with another sensor model)."""
+    out = []
+    for robot, sensor in sensors.items():
+        glob = calibrations.get(robot)
+        if sensor is None:
+            out.append(f"{robot}: no sensor calibration; the vision uses the nominal sensor file")
+        elif glob is not None and glob.id < sensor.id:
+            out.append(
+                f"{robot}: global calibration {glob.id} is older than sensor calibration "
+                f"{sensor.id}; calibrate {robot} globally again (order: sensor, then global)"
+            )
+    return out
+
+
 class StationDaemon:
     """The daemon (see the module docstring)."""
 
@@ -117,6 +137,7 @@ class StationDaemon:
         )
         self._alarms: deque[SpcAlarm] = deque(maxlen=q.alarms_kept)
         self.studies = StudyStore(self.results.path.parent / "studies")
+        self._active_sensor_calibrations: dict[str, CalibrationSummary | None] = {}
         # The `status` reply, read on Zenoh threads: rebuilt whole on the loop whenever what it
         # shows changes (and with fresh device health every DEVICE_HEALTH_REFRESH_S).
         self._status: StatusReply | None = None
@@ -238,14 +259,22 @@ class StationDaemon:
             devices_t=devices_t,
             calibrations=self._active_calibrations,
             alarms=list(self._alarms),
+            sensor_calibrations=self._active_sensor_calibrations,
+            warnings=calibration_warnings(
+                self._active_calibrations, self._active_sensor_calibrations
+            ),
         )
         self._status, self._status_payload = status, status.model_dump(mode="json")
 
     def _refresh_active_calibrations(self) -> None:
+        names = [r.name for r in self.config.robots]
         summaries = self.calibrations.active_summaries()
         self._active_calibrations = {
-            r.name: None if r.name not in summaries else CalibrationSummary(**summaries[r.name])
-            for r in self.config.robots
+            r: None if r not in summaries else CalibrationSummary(**summaries[r]) for r in names
+        }
+        sensors = self.calibrations.active_summaries(sensor=True)
+        self._active_sensor_calibrations = {
+            r: None if r not in sensors else CalibrationSummary(**sensors[r]) for r in names
         }
         self._refresh_status()
 
@@ -380,11 +409,14 @@ class StationDaemon:
     def _calibration_stored(self, robots: list[str]) -> None:
         self._refresh_active_calibrations()
         for robot in robots:
-            summary = self._active_calibrations[robot]
-            self._publish(
-                self.keys.calibration(robot),
-                CalibrationPublication(robot=robot, calibration=summary),
-            )
+            self._publish(self.keys.calibration(robot), self._calibration_publication(robot))
+
+    def _calibration_publication(self, robot: str) -> CalibrationPublication:
+        return CalibrationPublication(
+            robot=robot,
+            calibration=self._active_calibrations[robot],
+            sensor_calibration=self._active_sensor_calibrations[robot],
+        )
 
     def _ack(self, command: AckCommand) -> AckReply:
         self.operator.ack(command.run_id, command.seq, command.note)
@@ -400,18 +432,17 @@ class StationDaemon:
         except CalibrationStoreError as exc:
             raise ValueError(f"calibration_id: {exc}") from None
         self._refresh_active_calibrations()
-        summary = self._active_calibrations[command.robot]
-        self._publish(
-            self.keys.calibration(command.robot),
-            CalibrationPublication(robot=command.robot, calibration=summary),
-        )
+        publication = self._calibration_publication(command.robot)
+        self._publish(self.keys.calibration(command.robot), publication)
         log.info(
             "robot %s: calibration %d activated (%s)",
             command.robot,
             command.calibration_id,
             command.reason,
         )
-        return ActivateReply(robot=command.robot, calibration=summary)
+        sensor = publication.sensor_calibration
+        activated = sensor if sensor and sensor.id == command.calibration_id else None
+        return ActivateReply(robot=command.robot, calibration=activated or publication.calibration)
 
     def _reset(self, _command: EmptyCommand) -> ResetReply:
         """Leave FAULT for idle, unless a device the fault was entered for is still gone."""
