@@ -27,13 +27,18 @@ RING = Lights(laser=False, ring=True)
 LASER = Lights(laser=True, ring=False)
 RING_EXPOSURE_US = 600.0  # white board squares about 180 DN (bench/bench_sensor_calibration.py)
 LASER_EXPOSURE_US = 300.0  # stripe peak on white about 140 DN, no clipping
+# A board frame takes a real camera well under a second; the simulated renderer (the board's
+# supersampled edges) takes several on a loaded machine.
+CAPTURE_TIMEOUT_S = 60.0
 
 
 async def _capture(
     ins: Instruments, robot: str, step: str, lights: Lights, exposure_us: float
 ) -> Any:
     try:
-        frame = await ins.cameras[robot].capture(exposure_us=exposure_us, lights=lights)
+        frame = await ins.cameras[robot].capture(
+            CAPTURE_TIMEOUT_S, exposure_us=exposure_us, lights=lights
+        )
     except DeviceError as exc:
         raise CalibrationError(f"{step}: camera of {robot}: {exc}") from None
     ins.counts["images"] += 1
