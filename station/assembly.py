@@ -11,6 +11,7 @@ per-run pieces: `instruments()` for a calibration, `robot_setups()` for a measur
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -20,7 +21,14 @@ from drivers.errors import DeviceError
 from station.calibration.artefact_config import ArtefactConfig, load_artefacts
 from station.calibration.cell import CellData
 from station.calibration.instruments import Instruments
-from station.calibration.methods import METHODS, Method, PoseSource, pose_source, run_calibration
+from station.calibration.methods import (
+    METHODS,
+    Method,
+    PoseSource,
+    pose_source,
+    run_calibration,
+    sensor_model,
+)
 from station.calibration.procedure import Procedure
 from station.config import StationConfig, load_station_config
 from station.config.calibration_postures import CalibrationPostures, load_calibration_postures
@@ -132,8 +140,26 @@ class Station:
         method); the complete record, not stored. `cell`: instead of `self.cell` (benches that
         shorten a campaign)."""
         return await run_calibration(
-            method, proc, self.instruments(), self.cell if cell is None else cell, robots
+            method,
+            proc,
+            self.instruments(),
+            self.calibration_cell() if cell is None else cell,
+            robots,
         )
+
+    def active_sensor(self, robot: str) -> tuple[SensorModel, int | None]:
+        """Robot `robot`'s sensor model and the id of the sensor calibration it comes from:
+        its active sensor calibration, or the nominal file (None) before there is one."""
+        record = self.calibrations.active_sensor(robot)
+        if record is None:
+            return self.sensors[robot], None
+        return sensor_model(robot, record.record, self.sensors[robot]), record.id
+
+    def calibration_cell(self) -> CellData:
+        """The cell for a calibration: each robot's sensor as its active sensor calibration
+        says (the global calibrations measure with it), else the nominal file."""
+        sensors = {r: self.active_sensor(r)[0] for r in self.sensors}
+        return dataclasses.replace(self.cell, sensors=sensors)
 
     def robot_setups(
         self, robots: list[str] | None = None, methods: Mapping[str, str] | None = None
@@ -147,9 +173,8 @@ class Station:
                 continue
             wanted = (methods or {}).get(robot.name, robot.calibration_method)
             record = self.calibrations.active(robot.name)
-            setup = RobotSetup(
-                self.drivers.robots[robot.name], self.sensors[robot.name], None, None
-            )
+            sensor, sensor_id = self.active_sensor(robot.name)
+            setup = RobotSetup(self.drivers.robots[robot.name], sensor, None, None)
             if record is None:
                 setup.unusable = f"robot {robot.name} has no active calibration"
             elif record.method != wanted:
@@ -159,7 +184,11 @@ class Station:
                 )
             else:
                 setup.poses = pose_source(robot.name, record.record)
-                setup.calibration = {"method": record.method, "id": record.id}
+                setup.calibration = {
+                    "method": record.method,
+                    "id": record.id,
+                    "sensor_calibration": sensor_id,
+                }
             setups[robot.name] = setup
         return setups
 

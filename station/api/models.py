@@ -126,10 +126,12 @@ COMMAND_PAYLOADS: dict[str, type[Command]] = {
 
 
 class CalibrationRef(_Open):
-    """Which calibration measured a feature."""
+    """Which calibration measured a feature: the global one (`method`, `id`) and the sensor
+    calibration whose model the vision used (`sensor_calibration`; None: the nominal file)."""
 
     method: CalibrationMethod
     id: int
+    sensor_calibration: int | None = None
 
 
 class PostureTiming(_Open):

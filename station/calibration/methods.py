@@ -35,7 +35,8 @@ from station.calibration.method2_procedure import (
 from station.calibration.procedure import Procedure
 from station.calibration.sensor_procedure import calibrate_sensors
 from station.config import describe_error, dotted_path
-from station.sensorcal.record import SensorCalibrationRecord
+from station.sensorcal.record import SensorCalibrationRecord, to_sensor_model
+from station.vision.sensor import SensorModel
 
 PoseSource = Callable[[int, np.ndarray], np.ndarray]
 """(posture number, joints read in rad, controller convention) -> H_w_s (mm)."""
@@ -86,6 +87,16 @@ def _no_poses(robot: str, _record: SensorRecord) -> PoseSource:
     raise CalibrationError(
         f"{robot}: a sensor calibration gives no sensor pose; a global calibration does"
     )
+
+
+def sensor_model(robot: str, record: dict[str, Any], nominal: SensorModel) -> SensorModel:
+    """Robot `robot`'s sensor as its stored sensor calibration says (CalibrationError if the
+    record is not a sensor calibration covering it)."""
+    parsed = METHODS[CalibrationMethod.SENSOR].check(record, [robot])
+    try:
+        return to_sensor_model(parsed.robots[robot].sensor, nominal)
+    except ValueError as exc:
+        raise CalibrationError(f"{robot}: sensor calibration: {exc}") from None
 
 
 def _posture_poses(robot: str, record: PostureRecord) -> PoseSource:

@@ -6,7 +6,8 @@ sensor through the taught views (`sensor_views` of config/calibration_postures.t
 view of station/sensorcal/planning.py's `plan_views`); at each view two frames: the board with
 the ring light only and the stripes with the laser only. `calibrate_sensor` fits intrinsics,
 distortion and both laser planes; the views it refuses (board not found, reprojection outlier)
-are captured again and the fit redone, at most `Procedure.max_attempts` times. The record holds
+are captured again and the fit redone, at most `Procedure.max_attempts` times; an error no new
+capture changes (too few views, a degenerate set of poses) fails the step at once. The record holds
 one `SensorCalibrationRecord` per robot; nothing is stored when a robot fails.
 """
 
@@ -19,7 +20,7 @@ from drivers.errors import DeviceError
 from station.calibration.cell import MOVE_TIMEOUT_S, CellData
 from station.calibration.errors import CalibrationError
 from station.calibration.instruments import Instruments
-from station.calibration.procedure import Procedure
+from station.calibration.procedure import Procedure, StepFailed
 from station.sensorcal.calibrate import CapturedView, calibrate_sensor
 from station.sensorcal.errors import SensorCalibrationError
 
@@ -84,9 +85,11 @@ async def calibrate_sensor_robot(
         try:
             return calibrate_sensor(list(views.values()), cell.sensors[robot], cell.board)
         except SensorCalibrationError as exc:
-            for name in exc.views:  # captured again for the next attempt
-                if name in by_name:
-                    views[name] = await capture_view(proc, ins, robot, name, by_name[name])
+            redo = [name for name in exc.views if name in by_name]
+            if not redo:  # nothing a new capture changes (too few views, degenerate poses)
+                raise StepFailed(f"{robot}.sensor: {exc}") from None
+            for name in redo:  # captured again for the next attempt
+                views[name] = await capture_view(proc, ins, robot, name, by_name[name])
             raise CalibrationError(f"{robot}.sensor: {exc}") from None
 
     record = await proc.retry(f"{robot}.sensor", attempt)

@@ -396,7 +396,7 @@ class StationDaemon:
             command.robots,
             self.operator,
             self.station.instruments(),
-            self.station.cell,
+            self.station.calibration_cell(),
             self.calibrations,
             on_event=lambda e: self._publish(
                 self.keys.progress, CalibrationProgress(kind="calibration", run_id=run_id, event=e)

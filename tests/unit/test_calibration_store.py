@@ -88,3 +88,39 @@ def test_killed_mid_write_leaves_only_complete_records(tmp_path):
         assert store.active("r1").id == records[0].id
         assert all(len(r.record["raw"]) == 200 for r in records)
         store.close()
+
+
+def test_a_sensor_calibration_is_activated_apart_from_the_global_one(tmp_path):
+    store = CalibrationStore(tmp_path / "cal.sqlite")
+    glob = store.add("posture", ["r1"], {"method": "posture"})
+    sensor = store.add("sensor", ["r1"], {"method": "sensor"})
+    assert store.active("r1").id == glob.id  # the sensor record did not replace it
+    assert store.active_sensor("r1").id == sensor.id
+    assert store.active_summaries()["r1"]["method"] == "posture"
+    assert store.active_summaries(sensor=True)["r1"]["id"] == sensor.id
+    newer = store.add("sensor", ["r1"], {"method": "sensor"})
+    store.activate("r1", sensor.id, "back to the first sensor calibration")
+    assert store.active_sensor("r1").id == sensor.id and store.active("r1").id == glob.id
+    assert store.active_sensor("r2") is None
+    assert [a[0] for a in store.activations("r1")] == [glob.id, sensor.id, newer.id, sensor.id]
+    store.close()
+
+
+def test_status_warns_of_the_nominal_sensor_file_and_of_the_order():
+    from station.api.models import CalibrationSummary
+    from station.daemon.service import calibration_warnings
+
+    def summary(cid: int, method: str) -> CalibrationSummary:
+        return CalibrationSummary(
+            id=cid, method=method, robots=["r"], version=1, created_utc="t", software_version="v"
+        )
+
+    warnings = calibration_warnings(
+        {"r1": summary(1, "posture"), "r2": summary(4, "posture"), "r3": None},
+        {"r1": summary(2, "sensor"), "r2": summary(3, "sensor"), "r3": None},
+    )
+    assert warnings == [
+        "r1: global calibration 1 is older than sensor calibration 2; calibrate r1 globally "
+        "again (order: sensor, then global)",
+        "r3: no sensor calibration; the vision uses the nominal sensor file",
+    ]
