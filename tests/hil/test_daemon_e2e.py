@@ -281,3 +281,27 @@ def test_a_plc_lost_mid_cycle_is_a_fault_held_until_reset_after_it_is_back(stack
     assert "line_plc" in faults[0]["reason"]
     assert states[-1]["state"] == "idle"
     assert "reset" in states[-1]["reason"]
+
+
+
+def test_sensor_then_global_calibration_and_results_name_the_sensor_calibration(stack):
+    status = stack.query("status")
+    assert status["sensor_calibrations"]["r1"] is None
+    assert (
+        "r1: no sensor calibration; the vision uses the nominal sensor file" in status["warnings"]
+    )
+    assert stack.query("calibrate", {"method": "sensor", "robots": ["r1"]})["ok"]
+    status = stack.wait_state("idle", 1200)
+    assert re.fullmatch(r"calibration \d+ stored", status["reason"]), status
+    sensor = status["sensor_calibrations"]["r1"]
+    assert sensor["method"] == "sensor" and status["calibrations"]["r1"] is None
+    assert not [w for w in status["warnings"] if w.startswith("r1:")]
+    assert stack.query("calibrate", {"method": "posture", "robots": ["r1"]})["ok"]
+    status = stack.wait_state("idle", 240)
+    assert status["calibrations"]["r1"]["method"] == "posture"
+    assert status["sensor_calibrations"]["r1"]["id"] == sensor["id"]
+    assert stack.query("measure", {})["ok"]
+    stack.wait_state("idle", 120)
+    ((_key, result),) = stack.history("results")
+    r1 = [f for f in result["features"] if f["robot"] == "r1" and f["calibration"]]
+    assert r1 and all(f["calibration"]["sensor_calibration"] == sensor["id"] for f in r1)
