@@ -78,8 +78,8 @@ def test_too_few_views_fail_at_once_and_nothing_is_stored(sim_station):
 
 async def _too_few(sim_station):
     async with sim_station([ROBOT]) as (cell, station):
-        postures = dataclasses.replace(
-            station.cell.calibration_postures, sensor_views=PostureRange(first=3001, count=4)
+        postures = station.cell.calibration_postures.model_copy(
+            update={"sensor_views": PostureRange(first=3001, count=4)}
         )
         cell_data = dataclasses.replace(station.cell, calibration_postures=postures)
         proc = Procedure("test-sensor-few", SimOperator(cell))
@@ -96,8 +96,8 @@ def test_board_not_found_is_redone_then_fails_naming_the_view(sim_station):
 async def _no_board(sim_station):
     async with sim_station([ROBOT]) as (cell, station):
         cell.world.board = None  # the board left off the bench: the sensor sees the floor
-        postures = dataclasses.replace(
-            station.cell.calibration_postures, sensor_views=PostureRange(first=3001, count=8)
+        postures = station.cell.calibration_postures.model_copy(
+            update={"sensor_views": PostureRange(first=3001, count=8)}
         )
         cell_data = dataclasses.replace(station.cell, calibration_postures=postures)
         proc = Procedure("test-sensor-board", SimOperator(cell), max_attempts=2)
