@@ -7,7 +7,7 @@
   `--json` prints only the result payload on stdout. Exit 0 with a result (whatever its
   verdict), 1 when refused, when the station returns to idle or fault without a result, or at
   the timeout (default 600 s; the cycle itself goes on, `stationctl abort` stops it).
-- `calibrate --method posture|kinematic|kinematic_compensated --robots r1,r2 [--watch]
+- `calibrate --method posture|kinematic|kinematic_compensated|sensor --robots r1,r2 [--watch]
   [--timeout S]`: sends `cmd/calibrate`, prints each `prompt` of the run; a prompt that
   expects "ack" is acknowledged (`cmd/ack`) when the operator presses Enter (an ack says the
   action is done, so nothing acknowledges on its own), or not at all with `--watch` (another
@@ -251,8 +251,9 @@ def _follow_calibration(
             _show_event(msg.get("event") or {})
         elif what == "calibration":
             robot = msg.get("robot") or key.rsplit("/", 1)[1]
-            if robot in robots:
-                stored[robot] = msg.get("calibration")
+            if robot in robots:  # a sensor calibration is published beside the global one
+                field = "sensor_calibration" if args.method == "sensor" else "calibration"
+                stored[robot] = msg.get(field)
                 if ended is not None and all(r in stored for r in robots):
                     break
         elif what == "state":
