@@ -2,11 +2,11 @@
 
 Starts a Zenoh router (a Python session in router mode), `station-sim` (the simulated cell and
 its sim operator) and `stationd` with the default station config, each as its own process on
-127.0.0.1; then, through `stationctl` only: status, calibration — method 1 for r1 and r2, the
-sensor calibration of r4, method
-2c (identified kinematic model) for r3 and r4, as config/station.toml assigns them; the sim
-operator answers the prompts — the measurement of three bodies, the results table, exports, a
-report per body (`stationctl report`), one feature's SPC (`stationctl spc`) and the status.
+127.0.0.1; then, through `stationctl` only: status, calibration — each robot's sensor (camera
+and laser planes), then method 1 for r1 and r2, method 2c (identified kinematic model) for r3
+and r4, as config/station.toml assigns them; the sim operator answers the prompts — the
+measurement of three bodies, the results table, exports, a report per body (`stationctl
+report`), one feature's SPC (`stationctl spc`) and the status.
 Writes `var/demo/report.md` (plus `results.csv`, `results.dfq` and per body an HTML report and
 a PNG deviation map in `var/demo/reports/`) and stops every process it started. `var/demo` is
 the demo's scratch folder and is made anew each run.
@@ -123,14 +123,15 @@ def main() -> None:
         stationctl(stack, "status")
         t = time.monotonic()
         calibrate = ("calibrate", "--watch", "--timeout", "1200", "--method")
+        # Each sensor is its own unit (config/sim/world.toml): calibrated first, so that the
+        # global calibrations and the vision measure with its camera and laser planes (with the
+        # nominal file r4's target spheres miss method 2c's 0.08 mm check and the L2 stripe of
+        # several surface points is not found).
+        stationctl(stack, *calibrate, "sensor", "--robots", "r1,r2,r3,r4")
+        seconds["calibration, sensor (camera and laser planes), r1-r4"] = time.monotonic() - t
+        t = time.monotonic()
         stationctl(stack, *calibrate, "posture", "--robots", "r1,r2")
         seconds["calibration, method 1 (per posture), r1 and r2"] = time.monotonic() - t
-        t = time.monotonic()
-        # r4's sensor unit is the farthest from its datasheet (focal length -0.37 %,
-        # config/sim/world.toml): with the nominal file its target spheres miss method 2c's
-        # 0.08 mm registration check, so it is calibrated first (the order: sensor, then global).
-        stationctl(stack, *calibrate, "sensor", "--robots", "r4")
-        seconds["calibration, sensor (camera and laser planes), r4"] = time.monotonic() - t
         t = time.monotonic()
         stationctl(stack, *calibrate, "kinematic_compensated", "--robots", "r3,r4")
         seconds["calibration, method 2c (compensated model), r3 and r4"] = time.monotonic() - t
