@@ -45,7 +45,7 @@ from station.calibration.method2_procedure import (
     calibrate_kinematic_compensated,
     handeye_by_target_chain,
 )
-from station.calibration.methods import pose_source
+from station.calibration.methods import pose_source, run_calibration
 from station.calibration.procedure import Procedure, StepFailed
 from station.config import ConfigError, read_toml
 from station.config.calibration_postures import (
@@ -97,13 +97,18 @@ def spread(postures: list[int], k: int) -> list[int]:
 
 
 def test_method2_and_2c_through_the_drivers(sim_station):
-    asyncio.run(asyncio.wait_for(_accuracy(sim_station), 240))
+    asyncio.run(asyncio.wait_for(_accuracy(sim_station), 900))
 
 
 async def _accuracy(sim_station):
     async with sim_station([ROBOT]) as (cell, station):
         ins = station.instruments()
-        data = cell_data(station)
+        # Each sensor is its own unit (config/sim/world.toml): calibrated first, as a station
+        # does (with the nominal file the target spheres of the hand-eye step are off by mm).
+        proc = Procedure("test-sensor", SimOperator(cell))
+        sensor = await run_calibration("sensor", proc, ins, station.cell, [ROBOT])
+        station.calibrations.add("sensor", [ROBOT], sensor)
+        data = station.calibration_cell()
         scored = spread(data.postures[ROBOT], SCORED)
         world = cell.world
         truth = world.robots[ROBOT].truth
