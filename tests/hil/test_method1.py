@@ -13,14 +13,11 @@ sensor, ~250 mm along the key axis and ~60 mm off it):
   posture: the backlash flank when a joint arrives from the other side (0.001-0.002° half-width,
   ~0.03 mm RSS over the joints at ~1.5 m) and the thermal drift over the minutes in between
   (< 0.005 mm); the terms that do not change (transmission error, bending) are calibrated out.
-Root-sum-square ≈ 0.065 mm (1σ); 0.15 mm (about 2.3σ) at every posture with a sensor that is
-its datasheet. Each sensor is now its own unit (config/sim/world.toml `sensor_truth`) and this
-test runs no sensor calibration, so the station measures the plate spheres with the nominal file:
-r3's unit differs by -0.12 % focal, +1.9/+0.5 px principal point and its laser planes by up to
-0.1° / 0.2 mm, which moves a sphere centre at the 205 mm plate by 0.1-0.2 mm in S (holes: 0.41 mm
-mean, bench_sensor_calibration's nominal-file figure, of which a rigid pose absorbs the common
-part). Measured with it: 0.19-0.21 mm at the three postures (2026-12-16); the test allows
-0.15 mm + 0.15 mm for the nominal file = 0.3 mm. With a sensor calibration the 0.15 mm applies.
+Each sensor is its own unit (config/sim/world.toml `sensor_truth`): the test calibrates it first
+(method sensor), as a station does, which adds the calibrated model's own error (bench: hole
+centres 0.015 mm mean, 0.019 mm max, docs/RESULTS.md): ~0.02 mm. Root-sum-square ≈ 0.068 mm
+(1σ); the test allows 0.2 mm (about 3σ) at every posture. Measured 0.071-0.153 mm (2026-12-16;
+with the nominal file instead: 0.19-0.21 mm).
 """
 
 from __future__ import annotations
@@ -36,6 +33,7 @@ from station.assembly import Station
 from station.calibration.cell import CellData
 from station.calibration.errors import CalibrationError
 from station.calibration.method1_procedure import calibrate_method1
+from station.calibration.methods import run_calibration
 from station.calibration.procedure import Procedure, StepFailed
 from station.geometry import transform_points
 
@@ -49,15 +47,20 @@ def cell_data(station: Station, postures: list[int]) -> CellData:
 
 
 def test_method1_recovers_the_true_sensor_pose_of_every_posture(sim_station):
-    asyncio.run(asyncio.wait_for(_method1_accuracy(sim_station), 240))
+    asyncio.run(asyncio.wait_for(_method1_accuracy(sim_station), 900))
 
 
 async def _method1_accuracy(sim_station):
     async with sim_station([ROBOT]) as (cell, station):
         ins = station.instruments()
         operator = SimOperator(cell)
+        sensor = await run_calibration(
+            "sensor", Procedure("s", operator), ins, station.cell, [ROBOT]
+        )
+        station.calibrations.add("sensor", [ROBOT], sensor)
         proc = Procedure("test-m1", operator)
-        record = await calibrate_method1(proc, ins, cell_data(station, POSTURES), [ROBOT])
+        data = dataclasses.replace(station.calibration_cell(), postures={ROBOT: POSTURES})
+        record = await calibrate_method1(proc, ins, data, [ROBOT])
         p_s = np.array([0.0, 0.0, 200.0])  # the feature point: on the optical axis
         errors = []
         for posture in POSTURES:
@@ -68,7 +71,7 @@ async def _method1_accuracy(sim_station):
                 np.linalg.norm(transform_points(H_cal, p_s) - transform_points(H_true, p_s))
             )
         print("method1 posture errors at the feature point (mm):", np.round(errors, 4))
-        assert max(errors) < 0.3, errors
+        assert max(errors) < 0.2, errors
         assert record["workload"]["tracker"] == 6 + 4 * len(POSTURES)
         assert any(p.action["do"] == "place_smr" for p in operator.prompts)
 
