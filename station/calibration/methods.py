@@ -129,7 +129,7 @@ class Method:
 
     name: CalibrationMethod
     procedure: Procedure_
-    record_schema: type[PostureRecord] | type[KinematicRecord]
+    record_schema: type[PostureRecord] | type[KinematicRecord] | type[SensorRecord]
     poses: Callable[[str, Any], PoseSource]
 
     async def run(

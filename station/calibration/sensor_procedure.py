@@ -71,7 +71,8 @@ async def calibrate_sensor_robot(
         raise CalibrationError(
             "calibration_postures.sensor_views: not configured (the taught sensor views)"
         )
-    if cell.board is None:
+    board = cell.board
+    if board is None:
         raise CalibrationError("boards_file: no calibration board configured (station.toml)")
     await proc.ask(
         f"{robot}.sensor.mount",
@@ -83,7 +84,7 @@ async def calibrate_sensor_robot(
 
     async def attempt() -> Any:
         try:
-            return calibrate_sensor(list(views.values()), cell.sensors[robot], cell.board)
+            return calibrate_sensor(list(views.values()), cell.sensors[robot], board)
         except SensorCalibrationError as exc:
             redo = [name for name in exc.views if name in by_name]
             if not redo:  # nothing a new capture changes (too few views, degenerate poses)

@@ -283,7 +283,6 @@ def test_a_plc_lost_mid_cycle_is_a_fault_held_until_reset_after_it_is_back(stack
     assert "reset" in states[-1]["reason"]
 
 
-
 def test_sensor_then_global_calibration_and_results_name_the_sensor_calibration(stack):
     status = stack.query("status")
     assert status["sensor_calibrations"]["r1"] is None
@@ -294,7 +293,8 @@ def test_sensor_then_global_calibration_and_results_name_the_sensor_calibration(
     status = stack.wait_state("idle", 1200)
     assert re.fullmatch(r"calibration \d+ stored", status["reason"]), status
     sensor = status["sensor_calibrations"]["r1"]
-    assert sensor["method"] == "sensor" and status["calibrations"]["r1"] is None
+    assert sensor["method"] == "sensor"
+    assert status["calibrations"]["r1"] is None
     assert not [w for w in status["warnings"] if w.startswith("r1:")]
     assert stack.query("calibrate", {"method": "posture", "robots": ["r1"]})["ok"]
     status = stack.wait_state("idle", 240)
@@ -304,4 +304,5 @@ def test_sensor_then_global_calibration_and_results_name_the_sensor_calibration(
     stack.wait_state("idle", 120)
     ((_key, result),) = stack.history("results")
     r1 = [f for f in result["features"] if f["robot"] == "r1" and f["calibration"]]
-    assert r1 and all(f["calibration"]["sensor_calibration"] == sensor["id"] for f in r1)
+    assert r1
+    assert all(f["calibration"]["sensor_calibration"] == sensor["id"] for f in r1)

@@ -104,5 +104,6 @@ async def _no_board(sim_station):
         with pytest.raises(StepFailed, match=r"failed 2 times.*view v00: board not found"):
             await run_calibration("sensor", proc, station.instruments(), cell_data, [ROBOT])
         rejected = [e for e in proc.events if e["kind"] == "rejected"]
-        assert len(rejected) == 2 and "board not found" in rejected[0]["reason"]
+        assert len(rejected) == 2
+        assert "board not found" in rejected[0]["reason"]
         assert station.calibrations.active_sensor(ROBOT) is None

@@ -100,7 +100,8 @@ def test_a_sensor_calibration_is_activated_apart_from_the_global_one(tmp_path):
     assert store.active_summaries(sensor=True)["r1"]["id"] == sensor.id
     newer = store.add("sensor", ["r1"], {"method": "sensor"})
     store.activate("r1", sensor.id, "back to the first sensor calibration")
-    assert store.active_sensor("r1").id == sensor.id and store.active("r1").id == glob.id
+    assert store.active_sensor("r1").id == sensor.id
+    assert store.active("r1").id == glob.id
     assert store.active_sensor("r2") is None
     assert [a[0] for a in store.activations("r1")] == [glob.id, sensor.id, newer.id, sensor.id]
     store.close()

@@ -340,8 +340,10 @@ def test_each_sensor_is_its_own_unit_within_tolerance(world):
     for name, r in world.robots.items():
         c, n = r.sensor.camera, nominal.camera
         assert r.config.sensor_truth is not None, name
-        assert abs(c.fx_px / n.fx_px - 1) <= 0.005 and abs(c.fy_px / n.fy_px - 1) <= 0.0051
-        assert abs(c.cx_px - n.cx_px) <= 5 and abs(c.cy_px - n.cy_px) <= 5
+        assert abs(c.fx_px / n.fx_px - 1) <= 0.005
+        assert abs(c.fy_px / n.fy_px - 1) <= 0.0051
+        assert abs(c.cx_px - n.cx_px) <= 5
+        assert abs(c.cy_px - n.cy_px) <= 5
         for true, nom in zip(r.sensor.lasers, nominal.lasers, strict=True):
             tilt = np.degrees(np.arccos(np.clip(np.dot(true.normal, nom.normal), -1, 1)))
             assert 0 < tilt <= 0.1 + 1e-6, (name, true.name)
@@ -371,5 +373,6 @@ def test_the_bench_board_is_rendered_with_the_lights_asked_for(world):
     assert len(detect_board(ring, board, "v").ids) >= 40
     stripes = world.render("r1", 300.0, lights=SimLights(laser=True, ring=False))
     dark = np.percentile(stripes, 50)
-    assert dark < 20 and stripes.max() > dark + 80  # no ring light, bright stripes
+    assert dark < 20
+    assert stripes.max() > dark + 80
     assert world.board_in_view("r2") is None  # r2 looks elsewhere
