@@ -1,16 +1,12 @@
 """Renderer of the ChArUco calibration board as a sensor sees it (sim only).
 
-Its own camera model, written from the sensor model's equations (docs: config/sensors/*.toml;
-OpenCV's pinhole with radial k1, k2, k3 and tangential p1, p2 distortion), so that the sim never
-uses the projection code it checks (station.vision, station.sensorcal):
+Its camera is the sim's own optics (`sim_devices.optics.Optics`: pinhole with radial k1, k2, k3
+and tangential p1, p2 distortion, written from the sensor model's equations), so that the sim
+never uses the projection code it checks (station.vision, station.sensorcal).
 
-    x, y = X/Z, Y/Z;  r² = x² + y²;  radial = 1 + k1 r² + k2 r⁴ + k3 r⁶
-    x_d = x·radial + 2 p1 x y + p2 (r² + 2x²);  y_d = y·radial + p1 (r² + 2y²) + 2 p2 x y
-    u = fx x_d + cx;  v = fy y_d + cy   (pixel centres at integers)
-
-Per pixel the distorted pixel is undistorted (fixed-point iteration to 1e-7 px), its ray meets the
-true board (pitch scaled, bowed), and the print's albedo there is looked up exactly (square
-parity, marker bits of the OpenCV dictionary: the same layout a printed OpenCV board has).
+Per pixel the distorted pixel is undistorted (`Optics.pixel_rays`), its ray meets the true board
+(pitch scaled, bowed), and the print's albedo there is looked up exactly (square parity, marker
+bits of the OpenCV dictionary: the same layout a printed OpenCV board has).
 Pixels on an edge are supersampled (n sub-rays on a Fibonacci lattice, from the local Jacobian
 of the ray map).
 Light: the ring light at the lens (albedo · cos · (standoff/distance)²), the two laser sheets of
@@ -30,7 +26,7 @@ from typing import Any
 import cv2
 import numpy as np
 
-_UNDISTORT_ITERATIONS = 60  # at most; stops at 1e-7 px
+from sim_devices.optics import Optics
 
 
 @dataclass(frozen=True)
@@ -129,16 +125,12 @@ def load_board_truth(boards_toml: str | Path, truth_toml: str | Path) -> BoardTr
 
 @dataclass(frozen=True)
 class SensorTruth:
-    """A sensor as it is: camera (px), distortion (k1, k2, p1, p2, k3), laser planes in S
+    """A sensor as it is: image size (px), optics (intrinsics, distortion), laser planes in S
     (n · p = d, mm), projector origin (mm), photometry at `exposure_us` (see the sensor TOML)."""
 
     width_px: int
     height_px: int
-    fx_px: float
-    fy_px: float
-    cx_px: float
-    cy_px: float
-    dist: tuple[float, float, float, float, float]
+    optics: Optics
     plane_normals: tuple[tuple[float, float, float], ...]
     plane_offsets_mm: tuple[float, ...]
     laser_origin_mm: tuple[float, float, float]
@@ -160,11 +152,7 @@ class SensorTruth:
         return cls(
             width_px=c.width_px,
             height_px=c.height_px,
-            fx_px=c.fx_px,
-            fy_px=c.fy_px,
-            cx_px=c.cx_px,
-            cy_px=c.cy_px,
-            dist=(c.k1, c.k2, c.p1, c.p2, c.k3),
+            optics=Optics.from_camera(c),
             plane_normals=tuple(tuple(float(x) for x in p.normal) for p in model.lasers),
             plane_offsets_mm=tuple(float(p.offset_mm) for p in model.lasers),
             laser_origin_mm=tuple(model.laser_sheet.origin_mm),
@@ -179,35 +167,6 @@ class SensorTruth:
             psf_sigma_px=e.psf_sigma_px,
             speckle_contrast=e.speckle_contrast,
         )
-
-    def distort(self, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Ideal normalised (x, y) → distorted normalised coordinates."""
-        k1, k2, p1, p2, k3 = self.dist
-        r2 = x * x + y * y
-        radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))
-        xd = x * radial + 2.0 * p1 * x * y + p2 * (r2 + 2.0 * x * x)
-        yd = y * radial + p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * x * y
-        return xd, yd
-
-    def project(self, P_s: np.ndarray) -> np.ndarray:
-        """(N, 3) points in S (z > 0) → (N, 2) pixels (col, row)."""
-        P = np.asarray(P_s, dtype=float).reshape(-1, 3)
-        xd, yd = self.distort(P[:, 0] / P[:, 2], P[:, 1] / P[:, 2])
-        return np.column_stack([self.fx_px * xd + self.cx_px, self.fy_px * yd + self.cy_px])
-
-    def undistort(self, u: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Pixels → ideal normalised (x, y): fixed-point iteration on the distortion."""
-        xd, yd = (u - self.cx_px) / self.fx_px, (v - self.cy_px) / self.fy_px
-        x, y = xd.copy(), yd.copy()
-        for _ in range(_UNDISTORT_ITERATIONS):
-            ex, ey = self.distort(x, y)
-            x, y = x - (ex - xd), y - (ey - yd)
-            miss = float(np.max(np.hypot((ex - xd) * self.fx_px, (ey - yd) * self.fy_px)))
-            if miss < 1e-7:
-                break
-        if miss > 1e-6:
-            raise ValueError(f"undistortion did not converge ({miss:.2g} px): too much distortion")
-        return x, y
 
     @property
     def laser_aim_mm(self) -> np.ndarray:
@@ -231,7 +190,8 @@ class _RayGrid:
 def _ray_grid(sensor: SensorTruth) -> _RayGrid:
     rows, cols = sensor.height_px, sensor.width_px
     v, u = np.mgrid[0:rows, 0:cols].astype(float)
-    x, y = sensor.undistort(u, v)
+    rays = sensor.optics.pixel_rays(np.column_stack([u.ravel(), v.ravel()]))
+    x, y = rays[:, 0].reshape(rows, cols), rays[:, 1].reshape(rows, cols)
     gx_v, gx_u = np.gradient(x)
     gy_v, gy_u = np.gradient(y)
     return _RayGrid(

@@ -71,16 +71,17 @@ def synthetic_views(rng: np.random.Generator, noise_px: float = 0.02) -> list[Bo
 
 
 def test_board_renderer_projection_matches_opencv_equations() -> None:
-    """The sim's own camera model agrees with OpenCV's projectPoints to 1e-6 px (both ways)."""
-    truth = SensorTruth.from_model(NOMINAL)
+    """The board renderer's optics (the sim's) agree with OpenCV's projectPoints to 1e-6 px
+    (both ways)."""
+    optics = SensorTruth.from_model(NOMINAL).optics
     rng = np.random.default_rng(1)
     P = np.column_stack([rng.uniform(-50, 50, (200, 2)), rng.uniform(150, 300, 200)])
-    ours = truth.project(P)
+    ours = optics.project(P)
     cv, _ = cv2.projectPoints(P, np.zeros(3), np.zeros(3), NOMINAL.camera_matrix,
                               NOMINAL.dist_coeffs)  # fmt: skip
     np.testing.assert_allclose(ours, cv.reshape(-1, 2), atol=1e-6)
-    x, y = truth.undistort(ours[:, 0], ours[:, 1])
-    np.testing.assert_allclose(np.column_stack([x, y]), P[:, :2] / P[:, 2:], atol=1e-9)
+    rays = optics.pixel_rays(ours)
+    np.testing.assert_allclose(rays[:, :2], P[:, :2] / P[:, 2:], atol=1e-9)
 
 
 def test_rendered_board_is_detected_at_its_true_corners() -> None:
@@ -90,7 +91,7 @@ def test_rendered_board_is_detected_at_its_true_corners() -> None:
     image = render_board(truth, BOARD_TRUTH, H_s_b, np.random.default_rng(2), exposure_us=600)
     view = detect_board(image, BOARD, "v01")
     P = BOARD.corners_b_mm[view.ids] * BOARD_TRUTH.scale
-    expected = truth.project(P @ H_s_b[:3, :3].T + H_s_b[:3, 3])
+    expected = truth.optics.project(P @ H_s_b[:3, :3].T + H_s_b[:3, 3])
     err = np.linalg.norm(view.corners_px - expected, axis=1)
     assert len(view.ids) >= 40
     # 2×2 binned sensor: the 1 mm corner-to-marker gap is only 7 px here (0.024 px RMS at full
