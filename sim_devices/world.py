@@ -108,7 +108,10 @@ class World:
             self.robots[rc.name] = RobotState(
                 truth=truth,
                 config=rc,
-                sensor=true_sensor(load_sensor_model(base_dir / rc.sensor_file), rc.sensor_truth),
+                sensor=true_sensor(
+                    load_sensor_model(base_dir / rc.sensor_file),
+                    rc.sensor_truth if config.sensor_units.enabled else None,
+                ),
                 H_f_k=compose(rc.H_f_k_design.H, rc.H_f_k_error.H),
                 H_k_s=compose(rc.H_k_s_design.H, rc.H_k_s_error.H),
                 q_link_rad=q0.copy(),

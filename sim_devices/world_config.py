@@ -168,6 +168,14 @@ class RobotTerms(StrictModel):
     gravity_joint_compliance: bool = True
 
 
+class SensorUnits(StrictModel):
+    """Switch of the per-unit sensor truth: on, each robot's `sensor_truth` replaces its nominal
+    sensor file in the renderer; off, every sensor is exactly its nominal file (a world for
+    tests of plumbing, not of accuracy)."""
+
+    enabled: bool = True
+
+
 class TransmissionErrorTruth(StrictModel):
     """Angle-dependent joint transmission error: per joint and robot, the amplitudes of
     cos q, sin q (first harmonic) and cos 2q, sin 2q (second) drawn N(0, σ²) from the seed."""
@@ -284,6 +292,7 @@ class WorldConfig(StrictModel):
     bench: BenchTruth
     robots: list[RobotTruth] = Field(min_length=1)
     robot_terms: RobotTerms = Field(default_factory=RobotTerms)
+    sensor_units: SensorUnits = Field(default_factory=SensorUnits)
     transmission_error: TransmissionErrorTruth = Field(default_factory=TransmissionErrorTruth)
     backlash: BacklashTruth = Field(default_factory=BacklashTruth)
     link_bending: LinkBendingTruth = Field(default_factory=LinkBendingTruth)

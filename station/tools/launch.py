@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import shutil
 import signal
 import socket
@@ -33,6 +34,21 @@ def free_port() -> int:
         return cast(int, s.getsockname()[1])  # typeshed: the address is Any
 
 
+def switch_off_sensor_units(world_toml: Path) -> None:
+    """Set `[sensor_units] enabled = false` in the world file (ValueError if it has no such
+    switch), leaving the rest of the file as it is."""
+    text = world_toml.read_text()
+    new, n = re.subn(
+        r"^(\[sensor_units\]\n(?:#[^\n]*\n)*)enabled = true$",
+        r"\1enabled = false",
+        text,
+        flags=re.M,
+    )
+    if n != 1:
+        raise ValueError(f"{world_toml}: no `[sensor_units] enabled = true` to switch off")
+    world_toml.write_text(new)
+
+
 class Stack:
     """Processes of one simulated station in `work` (a copy of config/ and its own state)."""
 
@@ -42,11 +58,16 @@ class Stack:
         time_scale: float = 0.005,
         bodies: int = 3,
         sim_args: tuple[str, ...] = (),
+        sensor_units: bool = True,
     ) -> None:
-        """`sim_args`: extra station-sim options (e.g. `--no-ack`)."""
+        """`sim_args`: extra station-sim options (e.g. `--no-ack`); `sensor_units` False: the
+        world's per-unit sensor truth switched off (every sensor its nominal file, so that a
+        global calibration needs no sensor calibration first: for tests of plumbing)."""
         self.work = work
         self.sim_args = sim_args
         shutil.copytree(ROOT / "config", work / "config", dirs_exist_ok=True)
+        if not sensor_units:
+            switch_off_sensor_units(work / "config" / "sim" / "world.toml")
         self.config = work / "config" / "station.toml"
         self.keys = StationKeys(tomllib.loads(self.config.read_text())["station"]["id"])
         self.endpoint = f"tcp/127.0.0.1:{free_port()}"
