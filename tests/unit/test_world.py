@@ -26,6 +26,7 @@ from station.kinematics.ik import ik
 from station.kinematics.robot_model import load_robot_model
 from station.sensorcal.board import load_board
 from station.sensorcal.detect import detect_board
+from station.tools.launch import switch_off_sensor_units
 from station.vision.sensor import load_sensor_model
 
 CONFIG = Path(__file__).resolve().parents[2] / "config"
@@ -351,6 +352,22 @@ def test_each_sensor_is_its_own_unit_within_tolerance(world):
     assert len(set(fx)) == len(fx)  # every unit differs
     ideal = World.from_file(CONFIG / "sim" / "world_ideal.toml")
     assert all(r.sensor == nominal for r in ideal.robots.values())
+
+
+def test_the_sensor_units_switch_makes_every_sensor_its_nominal_file(tmp_path):
+    """`[sensor_units] enabled = false` (what Stack(sensor_units=False) writes into its copy)."""
+    nominal = load_sensor_model(CONFIG / "sensors" / "line_cross_v1.toml")
+    cfg = load_world_config(WORLD)
+    off = cfg.model_copy(
+        update={"sensor_units": cfg.sensor_units.model_copy(update={"enabled": False})}
+    )
+    assert all(r.sensor == nominal for r in World(off, WORLD.parent).robots.values())
+    copy = tmp_path / "world.toml"
+    copy.write_text(WORLD.read_text())
+    switch_off_sensor_units(copy)
+    assert not load_world_config(copy).sensor_units.enabled
+    with pytest.raises(ValueError, match="no `\\[sensor_units\\] enabled = true`"):
+        switch_off_sensor_units(copy)  # already off: nothing to switch
 
 
 def _sensor_over_board(world: World, name: str) -> None:
