@@ -220,6 +220,43 @@ def _hit_board(
     return xb, yb, t
 
 
+# Per sensor, the scene of its last pose (one entry per sensor: cameras render from threads).
+_last_scene: dict[SensorTruth, tuple[tuple[Any, ...], np.ndarray, tuple[np.ndarray, ...]]] = {}
+# A pose this close to the kept one sees the same scene: 1e-4 mm and 1e-7 rad move a board point
+# at 300 mm by at most 1.3e-4 mm, 0.002 px (ten times below the corner detector's 0.02 px). The
+# two frames of one view differ by the world's thermal drift over one image, ~1.5e-6 mm.
+_SAME_POSE_MM, _SAME_POSE_RAD = 1e-4, 1e-7
+
+
+def _scene(
+    sensor: SensorTruth, board: BoardTruth, H: np.ndarray, supersample: int
+) -> tuple[np.ndarray, ...]:
+    """Per pixel: the board's albedo (edges supersampled), the point seen in S (mm), its
+    distance and whether the ray meets the board. Each sensor's last scene is kept: the
+    ring-light and the laser frame of one view (the same pose) share it; light and noise are
+    drawn per frame."""
+    key = (board, supersample)
+    kept = _last_scene.get(sensor)
+    if (
+        kept is not None
+        and kept[0] == key
+        and np.abs(kept[1][:3, 3] - H[:3, 3]).max() < _SAME_POSE_MM
+        and np.abs(kept[1][:3, :3] - H[:3, :3]).max() < _SAME_POSE_RAD
+    ):
+        return kept[2]
+    rows, cols = sensor.height_px, sensor.width_px
+    g = _ray_grid(sensor)
+    xb, yb, t = _hit_board(board, H, g.x, g.y)
+    hit = np.isfinite(t)
+    albedo = np.where(hit, board.albedo(np.where(hit, xb, 0.0), np.where(hit, yb, 0.0)), 0.0)
+    albedo = _supersample_edges(board, H, g, albedo.reshape(rows, cols), supersample)
+    tt = np.where(hit, t, 0.0)
+    P = np.column_stack([tt * g.x, tt * g.y, tt])
+    scene = (albedo.ravel(), P, np.linalg.norm(P, axis=1), hit)
+    _last_scene[sensor] = (key, H.copy(), scene)
+    return scene
+
+
 def render_board(
     sensor: SensorTruth,
     board: BoardTruth,
@@ -237,15 +274,7 @@ def render_board(
     if H.shape != (4, 4):
         raise ValueError(f"H_s_b: expected a 4×4 transform, got shape {H.shape}")
     rows, cols = sensor.height_px, sensor.width_px
-    g = _ray_grid(sensor)
-    xb, yb, t = _hit_board(board, H, g.x, g.y)
-    hit = np.isfinite(t)
-    albedo = np.where(hit, board.albedo(np.where(hit, xb, 0.0), np.where(hit, yb, 0.0)), 0.0)
-    albedo = _supersample_edges(board, H, g, albedo.reshape(rows, cols), supersample)
-    albedo = albedo.ravel()
-    tt = np.where(hit, t, 0.0)
-    P = np.column_stack([tt * g.x, tt * g.y, tt])
-    dist = np.linalg.norm(P, axis=1)
+    albedo, P, dist, hit = _scene(sensor, board, H, supersample)
     n_s = H[:3, 2]  # board normal (into the board), in S
     radiance = np.zeros(rows * cols)
     safe = np.where(hit, dist, 1.0)
