@@ -21,7 +21,7 @@ from station.calibration.cell import MOVE_TIMEOUT_S, CellData
 from station.calibration.errors import CalibrationError
 from station.calibration.instruments import Instruments
 from station.calibration.procedure import Procedure, StepFailed
-from station.sensorcal.calibrate import CapturedView, calibrate_sensor
+from station.sensorcal.calibrate import CalibrationSettings, CapturedView, calibrate_sensor
 from station.sensorcal.errors import SensorCalibrationError
 
 RING = Lights(laser=False, ring=True)
@@ -74,6 +74,11 @@ async def calibrate_sensor_robot(
     board = cell.board
     if board is None:
         raise CalibrationError("boards_file: no calibration board configured (station.toml)")
+    taught, need = postures.sensor_views.count, CalibrationSettings().min_views
+    if taught < need:  # refused before the robot moves: no capture changes it
+        raise StepFailed(
+            f"{robot}.sensor: too few views: {taught} taught (sensor_views), need ≥ {need}"
+        )
     await proc.ask(
         f"{robot}.sensor.mount",
         f"Mount the sensor on {robot} and set the calibration board on the bench beside it",

@@ -97,7 +97,9 @@ def station(request, tmp_path_factory) -> Iterator[tuple[Stack, Hmi]]:
     The sim PLC presents the test module's `BODIES` bodies (default 20)."""
     work = tmp_path_factory.mktemp("hmi")
     bodies = getattr(request.module, "BODIES", 20) + 5
-    stack = Stack(work, time_scale=0.005, bodies=bodies, sim_args=("--no-ack",))
+    # the HMI's buttons and pages, not accuracy: the per-unit sensor term is switched off
+    # (every sensor its nominal file), so r1's method 1 needs no sensor calibration first
+    stack = Stack(work, time_scale=0.005, bodies=bodies, sim_args=("--no-ack",), sensor_units=False)
     stack.start()
     hmi = None
     try:

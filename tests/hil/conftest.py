@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import contextlib
 import functools
+import shutil
 from collections.abc import AsyncIterator, Iterator
 from pathlib import Path
 
@@ -12,6 +13,7 @@ import pytest
 
 from sim_devices.cell import SimCell
 from station.assembly import Station
+from station.tools.launch import switch_off_sensor_units
 
 CONFIG = Path(__file__).resolve().parents[2] / "config"
 STATION_TOML = CONFIG / "station.toml"
@@ -38,12 +40,18 @@ NOWHERE = {
 
 @contextlib.asynccontextmanager
 async def open_sim_station(
-    tmp_path: Path, robots: list[str], bodies: list[str] | None = None
+    tmp_path: Path, robots: list[str], bodies: list[str] | None = None, sensor_units: bool = True
 ) -> AsyncIterator[tuple[SimCell, Station]]:
     """The sim cell started (its PLC presenting `bodies`, default three VINs), the station
     built on its endpoints (stores in tmp_path), its shared devices and those of `robots`
-    connected; everything stopped on exit."""
-    cell = SimCell(WORLD, tmp_path / "run", time_scale=TIME_SCALE, bodies=bodies)
+    connected; everything stopped on exit. `sensor_units` False: the world's per-unit sensor
+    truth switched off (every sensor its nominal file; in a copy of config/ in tmp_path)."""
+    world = WORLD
+    if not sensor_units:
+        shutil.copytree(CONFIG, tmp_path / "config")
+        world = tmp_path / "config" / "sim" / "world.toml"
+        switch_off_sensor_units(world)
+    cell = SimCell(world, tmp_path / "run", time_scale=TIME_SCALE, bodies=bodies)
     await cell.start()
     try:
         station = Station.from_config(

@@ -18,6 +18,18 @@ from station.tools.launch import Stack
 
 @pytest.fixture
 def stack(tmp_path):
+    """The plumbing tests' station: the world's per-unit sensor term switched off (every sensor
+    its nominal file), so that a global calibration needs no sensor calibration first (with its
+    own units r1's nominal-file surface points 6 and 31 find no L2 stripe)."""
+    s = Stack(tmp_path, time_scale=0.005, bodies=3, sensor_units=False)
+    s.start()
+    yield s
+    s.stop()
+
+
+@pytest.fixture
+def units_stack(tmp_path):
+    """The station on the realistic world: each sensor its own unit."""
     s = Stack(tmp_path, time_scale=0.005, bodies=3)
     s.start()
     yield s
@@ -283,7 +295,10 @@ def test_a_plc_lost_mid_cycle_is_a_fault_held_until_reset_after_it_is_back(stack
     assert "reset" in states[-1]["reason"]
 
 
-def test_sensor_then_global_calibration_and_results_name_the_sensor_calibration(stack):
+@pytest.mark.slow  # the sensor procedure renders 30 board frames (~2 min on two loaded cores)
+@pytest.mark.timeout(1500)
+def test_sensor_then_global_calibration_and_results_name_the_sensor_calibration(units_stack):
+    stack = units_stack
     status = stack.query("status")
     assert status["sensor_calibrations"]["r1"] is None
     assert (

@@ -13,11 +13,13 @@ sensor, ~250 mm along the key axis and ~60 mm off it):
   posture: the backlash flank when a joint arrives from the other side (0.001-0.002° half-width,
   ~0.03 mm RSS over the joints at ~1.5 m) and the thermal drift over the minutes in between
   (< 0.005 mm); the terms that do not change (transmission error, bending) are calibrated out.
-Each sensor is its own unit (config/sim/world.toml `sensor_truth`): the test calibrates it first
-(method sensor), as a station does, which adds the calibrated model's own error (bench: hole
-centres 0.015 mm mean, 0.019 mm max, docs/RESULTS.md): ~0.02 mm. Root-sum-square ≈ 0.068 mm
+Each sensor is its own unit (config/sim/world.toml `sensor_truth`): the slow variant calibrates
+it first (method sensor), as a station does, which adds the calibrated model's own error (bench:
+hole centres 0.015 mm mean, 0.019 mm max, docs/RESULTS.md): ~0.02 mm. Root-sum-square ≈ 0.068 mm
 (1σ); the test allows 0.2 mm (about 3σ) at every posture. Measured 0.071-0.153 mm (2026-12-16;
-with the nominal file instead: 0.19-0.21 mm).
+with the nominal file instead: 0.19-0.21 mm). The default-suite variant runs on the world with
+the per-unit sensor term switched off (`[sensor_units] enabled = false`: the sensor is its
+nominal file, no sensor term), so that it needs no sensor procedure (30 rendered board frames).
 """
 
 from __future__ import annotations
@@ -46,18 +48,30 @@ def cell_data(station: Station, postures: list[int]) -> CellData:
     return dataclasses.replace(station.cell, postures={ROBOT: postures})
 
 
-def test_method1_recovers_the_true_sensor_pose_of_every_posture(sim_station):
-    asyncio.run(asyncio.wait_for(_method1_accuracy(sim_station), 900))
+@pytest.mark.parametrize(
+    "sensor_units",
+    [
+        pytest.param(False, id="sensor-units-off"),
+        pytest.param(
+            True,
+            id="own-sensor-units-calibrated",
+            marks=[pytest.mark.slow, pytest.mark.timeout(1500)],
+        ),
+    ],
+)
+def test_method1_recovers_the_true_sensor_pose_of_every_posture(sim_station, sensor_units):
+    asyncio.run(asyncio.wait_for(_method1_accuracy(sim_station, sensor_units), 900))
 
 
-async def _method1_accuracy(sim_station):
-    async with sim_station([ROBOT]) as (cell, station):
+async def _method1_accuracy(sim_station, sensor_units):
+    async with sim_station([ROBOT], sensor_units=sensor_units) as (cell, station):
         ins = station.instruments()
         operator = SimOperator(cell)
-        sensor = await run_calibration(
-            "sensor", Procedure("s", operator), ins, station.cell, [ROBOT]
-        )
-        station.calibrations.add("sensor", [ROBOT], sensor)
+        if sensor_units:
+            sensor = await run_calibration(
+                "sensor", Procedure("s", operator), ins, station.cell, [ROBOT]
+            )
+            station.calibrations.add("sensor", [ROBOT], sensor)
         proc = Procedure("test-m1", operator)
         data = dataclasses.replace(station.calibration_cell(), postures={ROBOT: POSTURES})
         record = await calibrate_method1(proc, ins, data, [ROBOT])

@@ -96,18 +96,30 @@ def spread(postures: list[int], k: int) -> list[int]:
     return [postures[i] for i in np.linspace(0, len(postures) - 1, k).round().astype(int)]
 
 
-def test_method2_and_2c_through_the_drivers(sim_station):
-    asyncio.run(asyncio.wait_for(_accuracy(sim_station), 900))
+# The world's sensors: its own units (config/sim/world.toml `sensor_truth`), calibrated first as
+# a station does (with the nominal file the target spheres of the hand-eye step are off by mm;
+# slow: the sensor procedure renders 30 board frames), or the per-unit sensor term switched off
+# (`[sensor_units] enabled = false`: every sensor its nominal file; the default suite).
+SENSOR_WORLDS = [
+    pytest.param(False, id="sensor-units-off"),
+    pytest.param(
+        True, id="own-sensor-units-calibrated", marks=[pytest.mark.slow, pytest.mark.timeout(1500)]
+    ),
+]
 
 
-async def _accuracy(sim_station):
-    async with sim_station([ROBOT]) as (cell, station):
+@pytest.mark.parametrize("sensor_units", SENSOR_WORLDS)
+def test_method2_and_2c_through_the_drivers(sim_station, sensor_units):
+    asyncio.run(asyncio.wait_for(_accuracy(sim_station, sensor_units), 900))
+
+
+async def _accuracy(sim_station, sensor_units):
+    async with sim_station([ROBOT], sensor_units=sensor_units) as (cell, station):
         ins = station.instruments()
-        # Each sensor is its own unit (config/sim/world.toml): calibrated first, as a station
-        # does (with the nominal file the target spheres of the hand-eye step are off by mm).
-        proc = Procedure("test-sensor", SimOperator(cell))
-        sensor = await run_calibration("sensor", proc, ins, station.cell, [ROBOT])
-        station.calibrations.add("sensor", [ROBOT], sensor)
+        if sensor_units:
+            proc = Procedure("test-sensor", SimOperator(cell))
+            sensor = await run_calibration("sensor", proc, ins, station.cell, [ROBOT])
+            station.calibrations.add("sensor", [ROBOT], sensor)
         data = station.calibration_cell()
         scored = spread(data.postures[ROBOT], SCORED)
         world = cell.world

@@ -14,7 +14,10 @@ DEADLINE_S = 120.0  # the one scaled constant: generous for a loaded 2-core mach
 
 @pytest.fixture
 def stack(tmp_path):
-    s = Stack(tmp_path, time_scale=0.005, bodies=3)
+    # plumbing, not accuracy: the per-unit sensor term switched off (every sensor its nominal
+    # file), so that method 1 on r1 needs no sensor calibration first (with its own unit r1's
+    # nominal-file surface points 6 and 31 find no L2 stripe: NOT_MEASURED)
+    s = Stack(tmp_path, time_scale=0.005, bodies=3, sensor_units=False)
     s.start()
     yield s
     s.stop()

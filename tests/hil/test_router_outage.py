@@ -22,7 +22,10 @@ KILL_AFTER = (3, 16, 10, 16, 17)
 
 @pytest.fixture
 def stack(tmp_path):
-    s = Stack(tmp_path, time_scale=0.005, bodies=20)
+    # plumbing, not accuracy: the per-unit sensor term switched off (every sensor its nominal
+    # file), so that method 1 on r1 needs no sensor calibration first (with its own unit r1's
+    # nominal-file surface points 6 and 31 find no L2 stripe: NOT_MEASURED)
+    s = Stack(tmp_path, time_scale=0.005, bodies=20, sensor_units=False)
     s.start()
     yield s
     s.stop()

@@ -32,6 +32,8 @@ ROBOT = "r1"
 STATION_TIME_GOAL_S = 300.0  # issue 15: the whole procedure for one sensor ≤ 5 min
 
 
+@pytest.mark.slow  # 30 rendered board frames: 2-5 min on two loaded cores
+@pytest.mark.timeout(1500)
 def test_sensor_method_recovers_the_units_truth_and_is_stored_apart(sim_station):
     asyncio.run(asyncio.wait_for(_sensor_method(sim_station), 1500))
 

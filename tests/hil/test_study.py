@@ -1,7 +1,8 @@
 """Gauge studies on the simulated cell (`station.daemon.study.StudyRun`) through the real PLC,
 robot, joint and camera drivers: robot r1 with the world's true sensor pose as its pose source
-(no calibration error: the study sees the sensor, the robot's repeatability and, re-clamped,
-the fixture), a few of its features, a few runs."""
+and its true sensor unit as its sensor model (no calibration error: the study sees the sensor's
+noise, the robot's repeatability and, re-clamped, the fixture), a few of its features, a few
+runs."""
 
 from __future__ import annotations
 
@@ -33,7 +34,7 @@ def study_run(cell, station, tmp_path, kind: str, sm: StateMachine) -> StudyRun:
     )
     setup = RobotSetup(
         station.drivers.robots[ROBOT],
-        station.sensors[ROBOT],
+        world.robot(ROBOT).sensor,  # the unit as it is (its sensor_truth): no sensor error
         lambda _posture, _q: world.H_w_s(ROBOT),  # the truth of the sim: no calibration error
         {"method": "truth", "id": 0},
     )
