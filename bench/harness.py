@@ -9,6 +9,7 @@ comparisons here read the truth (the world); the estimators never do.
 from __future__ import annotations
 
 import asyncio
+import dataclasses
 import shutil
 import tempfile
 import time
@@ -140,12 +141,29 @@ class BenchStation:
         self, method: str, robots: list[str], cell: CellData | None = None
     ) -> tuple[dict[str, Any], float]:
         """Run and store (active) a calibration; from now on `robots` measure with `method`.
-        Returns (record, wall seconds). cell: instead of the station's (a shortened campaign)."""
+        Returns (record, wall seconds). cell: instead of the station's (a shortened campaign).
+
+        A global method first calibrates the sensor of each of `robots` that has none (method
+        sensor: a station is commissioned sensor first, then globally), unless the world's
+        sensor is exactly its nominal file (the sensor-units switch off, the ideal world):
+        nothing to calibrate there. The seconds returned are the global method's only."""
+        if method != "sensor":
+            uncalibrated = [
+                r
+                for r in robots
+                if self.station.active_sensor(r)[1] is None
+                and self.cell.world.robot(r).sensor != self.station.sensors[r]
+            ]
+            if uncalibrated:
+                await self.calibrate("sensor", uncalibrated)
+            if cell is not None:  # the shortened campaign measures with the sensor calibrations
+                cell = dataclasses.replace(cell, sensors=self.station.calibration_cell().sensors)
         t0 = time.perf_counter()
         proc = Procedure(f"bench-{method}", SimOperator(self.cell))
         record = await self.station.calibrate(method, proc, robots, cell)
         self.calibrations.add(method, robots, record)
-        self.methods.update(dict.fromkeys(robots, method))
+        if method != "sensor":
+            self.methods.update(dict.fromkeys(robots, method))
         return record, time.perf_counter() - t0
 
     def setups(self, robots: list[str] | None = None) -> dict[str, RobotSetup]:

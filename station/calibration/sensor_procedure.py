@@ -1,18 +1,20 @@
 """The guided sensor calibration (method "sensor"): each robot's camera and laser planes.
 
 Per robot: the operator mounts the sensor on the rod and sets the calibration board on the
-bench beside the robot (its drawing is where the views were taught); the robot carries the
-sensor through the taught views (`sensor_views` of config/calibration_postures.toml, one per
-view of station/sensorcal/planning.py's `plan_views`); at each view two frames: the board with
-the ring light only and the stripes with the laser only. `calibrate_sensor` fits intrinsics,
-distortion and both laser planes; the views it refuses (board not found, reprojection outlier)
-are captured again and the fit redone, at most `Procedure.max_attempts` times; an error no new
-capture changes (too few views, a degenerate set of poses) fails the step at once. The record holds
-one `SensorCalibrationRecord` per robot; nothing is stored when a robot fails.
+bench beside the robot (its drawing is where the views were taught; every robot's first, then
+the robots capture at the same time); the robot carries the sensor through the taught views
+(`sensor_views` of config/calibration_postures.toml, one per view of
+station/sensorcal/planning.py's `plan_views`); at each view two frames: the board with the ring
+light only and the stripes with the laser only. `calibrate_sensor` fits intrinsics, distortion
+and both laser planes; the views it refuses (board not found, reprojection outlier) are captured
+again and the fit redone, at most `Procedure.max_attempts` times; an error no new capture
+changes (too few views, a degenerate set of poses) fails the step at once. The record holds one
+`SensorCalibrationRecord` per robot; nothing is stored when a robot fails.
 """
 
 from __future__ import annotations
 
+import asyncio
 from typing import Any
 
 from drivers.camera.interface import Lights
@@ -62,34 +64,47 @@ async def capture_view(
     return CapturedView(name=name, ring_image=ring.image, laser_image=laser.image)
 
 
-async def calibrate_sensor_robot(
-    proc: Procedure, ins: Instruments, cell: CellData, robot: str
-) -> dict[str, Any]:
-    """Method sensor for one robot: its `SensorCalibrationRecord` (as a dict) and the views."""
+def _views_of(cell: CellData, robot: str) -> dict[str, int]:
+    """The taught views (name → posture); CalibrationError/StepFailed before anything moves."""
     postures = cell.calibration_postures
     if postures is None or postures.sensor_views is None:
         raise CalibrationError(
             "calibration_postures.sensor_views: not configured (the taught sensor views)"
         )
-    board = cell.board
-    if board is None:
+    if cell.board is None:
         raise CalibrationError("boards_file: no calibration board configured (station.toml)")
     taught, need = postures.sensor_views.count, CalibrationSettings().min_views
     if taught < need:  # refused before the robot moves: no capture changes it
         raise StepFailed(
             f"{robot}.sensor: too few views: {taught} taught (sensor_views), need ≥ {need}"
         )
-    await proc.ask(
-        f"{robot}.sensor.mount",
-        f"Mount the sensor on {robot} and set the calibration board on the bench beside it",
-        {"do": "mount", "robot": robot, "tool": "sensor"},
-    )
-    by_name = {f"v{k:02d}": n for k, n in enumerate(postures.sensor_views.numbers())}
-    views = {name: await capture_view(proc, ins, robot, name, n) for name, n in by_name.items()}
+    return {f"v{k:02d}": n for k, n in enumerate(postures.sensor_views.numbers())}
+
+
+async def _capture_views(
+    proc: Procedure, ins: Instruments, robot: str, by_name: dict[str, int]
+) -> dict[str, CapturedView]:
+    return {name: await capture_view(proc, ins, robot, name, n) for name, n in by_name.items()}
+
+
+async def _fit(
+    proc: Procedure,
+    ins: Instruments,
+    cell: CellData,
+    robot: str,
+    by_name: dict[str, int],
+    views: dict[str, CapturedView],
+) -> dict[str, Any]:
+    """Fit `robot`'s sensor from its views (refused views captured again, the fit redone):
+    its `SensorCalibrationRecord` (as a dict) and the views' postures."""
+    board = cell.board
+    assert board is not None  # checked by _views_of
 
     async def attempt() -> Any:
-        try:
-            return calibrate_sensor(list(views.values()), cell.sensors[robot], board)
+        try:  # seconds of CPU: in a thread, so that the daemon's loop keeps answering
+            return await asyncio.to_thread(
+                calibrate_sensor, list(views.values()), cell.sensors[robot], board
+            )
         except SensorCalibrationError as exc:
             redo = [name for name in exc.views if name in by_name]
             if not redo:  # nothing a new capture changes (too few views, degenerate poses)
@@ -112,8 +127,23 @@ async def calibrate_sensor_robot(
 async def calibrate_sensors(
     proc: Procedure, ins: Instruments, cell: CellData, robots: list[str]
 ) -> dict[str, Any]:
-    """Method sensor for `robots`, one after the other: the complete record."""
-    per_robot = {r: await calibrate_sensor_robot(proc, ins, cell, r) for r in robots}
+    """Method sensor for `robots`: the complete record. The operator mounts every robot's
+    sensor and sets its board first (one prompt each); then the robots capture their views at
+    the same time (each its own camera, bench and board); then each robot's fit, with its
+    redos, one after the other (one prompt and retry at a time)."""
+    views_of = {r: _views_of(cell, r) for r in robots}
+    for robot in robots:
+        await proc.ask(
+            f"{robot}.sensor.mount",
+            f"Mount the sensor on {robot} and set the calibration board on the bench beside it",
+            {"do": "mount", "robot": robot, "tool": "sensor"},
+        )
+    try:
+        async with asyncio.TaskGroup() as tg:  # a failed robot cancels the others' captures
+            tasks = {r: tg.create_task(_capture_views(proc, ins, r, views_of[r])) for r in robots}
+    except ExceptionGroup as group:  # the first robot's error, as one robot's would be
+        raise group.exceptions[0] from None
+    per_robot = {r: await _fit(proc, ins, cell, r, views_of[r], tasks[r].result()) for r in robots}
     return {
         "method": "sensor",
         "robots": per_robot,
