@@ -26,6 +26,9 @@ from station.api.keys import StationKeys
 from station.zenoh_session import open_session
 
 ROOT = Path(__file__).resolve().parents[2]
+# station-sim computes every sensor unit's pixel rays before its cameras serve (1-2 s of CPU per
+# unit, four units; 8 s each measured on a machine loaded 15-fold): generous.
+SIM_START_TIMEOUT_S = 120.0
 
 
 def free_port() -> int:
@@ -124,7 +127,7 @@ class Stack:
         )
         self._wait(
             lambda: endpoints.exists() and endpoints.stat().st_mtime_ns != before,
-            20,
+            SIM_START_TIMEOUT_S,
             "station-sim endpoints",
         )
 
