@@ -419,7 +419,9 @@ def main() -> None:
         return
     work = Path(tempfile.mkdtemp(prefix="bench-daemon-"))
     os.environ[LATENCY_LOG_ENV] = str(work / LATENCY_LOG)  # stationd inherits it
-    stack = Stack(work, time_scale=0.01, bodies=args.bodies)
+    # the daemon's plumbing, not accuracy: the per-unit sensor term off (every sensor its
+    # nominal file), so that method 1 needs no sensor calibration first
+    stack = Stack(work, time_scale=0.01, bodies=args.bodies, sensor_units=False)
     figures: dict[str, float] = {}
     try:
         stack.start()

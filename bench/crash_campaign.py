@@ -50,7 +50,9 @@ def _ro(path: Path) -> sqlite3.Connection:
 class Campaign:
     def __init__(self, work: Path, seed: int) -> None:
         self.rng = random.Random(seed)
-        self.stack = Stack(work, time_scale=0.005, bodies=500)
+        # the daemon's plumbing, not accuracy: the per-unit sensor term off (every sensor its
+        # nominal file), so that method 1 needs no sensor calibration first
+        self.stack = Stack(work, time_scale=0.005, bodies=500, sensor_units=False)
         self.state_dir = work / "var" / "sim1"
         self.feed_ids: list[str] = []
         self.last_cycle = 0

@@ -68,7 +68,9 @@ PHASES = ("idle", "mid-cycle", "mid-calibration")
 
 class Matrix:
     def __init__(self, work: Path, hold_s: float) -> None:
-        self.stack = Stack(work, time_scale=0.005, bodies=500)
+        # the daemon's plumbing, not accuracy: the per-unit sensor term off (every sensor its
+        # nominal file), so that method 1 needs no sensor calibration first
+        self.stack = Stack(work, time_scale=0.005, bodies=500, sensor_units=False)
         self.hold_s = hold_s
         self.baseline_dev_mm = 0.0
         self._progress: list[dict[str, Any]] = []
