@@ -31,17 +31,16 @@ LASER = Lights(laser=True, ring=False)
 RING_EXPOSURE_US = 600.0  # white board squares about 180 DN (bench/bench_sensor_calibration.py)
 LASER_EXPOSURE_US = 300.0  # stripe peak on white about 140 DN, no clipping
 # A board frame takes a real camera well under a second; the simulated renderer (the board's
-# supersampled edges) takes several on a loaded machine.
+# supersampled edges) takes several on a loaded machine, per robot capturing at the same time
+# (one simulator process renders them all): the timeout is this times the robots capturing.
 CAPTURE_TIMEOUT_S = 60.0
 
 
 async def _capture(
-    ins: Instruments, robot: str, step: str, lights: Lights, exposure_us: float
+    ins: Instruments, robot: str, step: str, lights: Lights, exposure_us: float, timeout_s: float
 ) -> Any:
     try:
-        frame = await ins.cameras[robot].capture(
-            CAPTURE_TIMEOUT_S, exposure_us=exposure_us, lights=lights
-        )
+        frame = await ins.cameras[robot].capture(timeout_s, exposure_us=exposure_us, lights=lights)
     except DeviceError as exc:
         raise CalibrationError(f"{step}: camera of {robot}: {exc}") from None
     ins.counts["images"] += 1
@@ -49,17 +48,23 @@ async def _capture(
 
 
 async def capture_view(
-    proc: Procedure, ins: Instruments, robot: str, name: str, posture: int
+    proc: Procedure,
+    ins: Instruments,
+    robot: str,
+    name: str,
+    posture: int,
+    timeout_s: float = CAPTURE_TIMEOUT_S,
 ) -> CapturedView:
-    """Move `robot` to the view's posture; the ring-light and the laser frame there."""
+    """Move `robot` to the view's posture; the ring-light and the laser frame there (each
+    awaited up to `timeout_s`)."""
     step = f"{robot}.sensor.{name}"
     try:
         await ins.motion[robot].move_to(posture, MOVE_TIMEOUT_S)
     except DeviceError as exc:
         raise CalibrationError(f"{step}: move to posture {posture}: {exc}") from None
     ins.counts["moves"] += 1
-    ring = await _capture(ins, robot, step, RING, RING_EXPOSURE_US)
-    laser = await _capture(ins, robot, step, LASER, LASER_EXPOSURE_US)
+    ring = await _capture(ins, robot, step, RING, RING_EXPOSURE_US, timeout_s)
+    laser = await _capture(ins, robot, step, LASER, LASER_EXPOSURE_US, timeout_s)
     proc.log("sensor", step, posture=posture, sequences=[ring.sequence, laser.sequence])
     return CapturedView(name=name, ring_image=ring.image, laser_image=laser.image)
 
@@ -82,9 +87,12 @@ def _views_of(cell: CellData, robot: str) -> dict[str, int]:
 
 
 async def _capture_views(
-    proc: Procedure, ins: Instruments, robot: str, by_name: dict[str, int]
+    proc: Procedure, ins: Instruments, robot: str, by_name: dict[str, int], timeout_s: float
 ) -> dict[str, CapturedView]:
-    return {name: await capture_view(proc, ins, robot, name, n) for name, n in by_name.items()}
+    return {
+        name: await capture_view(proc, ins, robot, name, n, timeout_s)
+        for name, n in by_name.items()
+    }
 
 
 async def _fit(
@@ -140,7 +148,11 @@ async def calibrate_sensors(
         )
     try:
         async with asyncio.TaskGroup() as tg:  # a failed robot cancels the others' captures
-            tasks = {r: tg.create_task(_capture_views(proc, ins, r, views_of[r])) for r in robots}
+            timeout_s = CAPTURE_TIMEOUT_S * len(robots)
+            tasks = {
+                r: tg.create_task(_capture_views(proc, ins, r, views_of[r], timeout_s))
+                for r in robots
+            }
     except ExceptionGroup as group:  # the first robot's error, as one robot's would be
         raise group.exceptions[0] from None
     per_robot = {r: await _fit(proc, ins, cell, r, views_of[r], tasks[r].result()) for r in robots}
