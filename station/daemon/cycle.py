@@ -45,7 +45,9 @@ async def _vision(
         return await asyncio.to_thread(
             measure_feature, frame.image, setup.sensor, feature, H_w_s, setup.calibration
         )
-    return await pool.measure(feature.robot, frame.image, feature, H_w_s, setup.calibration)
+    return await pool.measure(
+        feature.robot, frame.image, feature, H_w_s, setup.calibration, setup.sensor
+    )
 
 
 async def _measure_posture(

@@ -64,10 +64,12 @@ def _measure(
     feature: Feature,
     H_w_s: np.ndarray,
     calibration: dict[str, Any] | None,
+    sensor: SensorModel | None,
 ) -> dict[str, Any]:
     if isinstance(image, str):  # a shared-memory slot's name
         image = np.ndarray(shape, dtype=np.uint8, buffer=_slot(image).buf)
-    return measure_feature(image, _SENSORS[robot], feature, H_w_s, calibration)
+    model = _SENSORS[robot] if sensor is None else sensor
+    return measure_feature(image, model, feature, H_w_s, calibration)
 
 
 class VisionPool:
@@ -108,12 +110,15 @@ class VisionPool:
         feature: Feature,
         H_w_s: np.ndarray,
         calibration: dict[str, Any] | None,
+        sensor: SensorModel | None = None,
     ) -> dict[str, Any]:
-        """`station.measurement.measure_feature` of one 8-bit image on a worker."""
+        """`station.measurement.measure_feature` of one 8-bit image on a worker, with `sensor`
+        (the robot's active sensor calibration; None: the model the pool was started with)."""
         loop = asyncio.get_running_loop()
+        args = (feature, H_w_s, calibration, sensor)
         if self.kind == "thread":
             return await loop.run_in_executor(
-                self._executor, _measure, robot, image, image.shape, feature, H_w_s, calibration
+                self._executor, _measure, robot, image, image.shape, *args
             )
         if image.dtype != np.uint8:
             raise ValueError(f"image: expected 8-bit pixels, got {image.dtype}")
@@ -121,7 +126,7 @@ class VisionPool:
         try:
             np.ndarray(image.shape, dtype=np.uint8, buffer=slot.buf)[...] = image
             return await loop.run_in_executor(
-                self._executor, _measure, robot, slot.name, image.shape, feature, H_w_s, calibration
+                self._executor, _measure, robot, slot.name, image.shape, *args
             )
         finally:
             self._free.append(slot)

@@ -54,3 +54,19 @@ def test_pool_matches_measure_feature(work, kind):
         pool.close()
     assert got == [want for _, _, want in items * 2]
     assert any(r["status"] != "NOT_MEASURED" for r in got)
+
+
+def test_the_sensor_given_with_an_image_is_the_one_measured_with(work):
+    """The robot's active sensor calibration, not the model the pool was started with."""
+    sensor, H_w_s, items = work
+    image, f, want = next(i for i in items if i[2]["status"] != "NOT_MEASURED")
+    other = sensor.model_copy(update={"camera": sensor.camera.model_copy(update={"fx_px": 2900.0})})
+    pool = VisionPool({f.robot: sensor}, "thread", workers=1)
+    try:
+        got = asyncio.run(pool.measure(f.robot, image, f, H_w_s, {"id": 1}, other))
+        default = asyncio.run(pool.measure(f.robot, image, f, H_w_s, {"id": 1}))
+    finally:
+        pool.close()
+    assert default == want
+    assert got == measure_feature(image, other, f, H_w_s, {"id": 1})
+    assert got != want
