@@ -70,7 +70,7 @@ class Camera(Linked):
 
 
 class Vision:
-    async def measure(self, robot, image, feature, H_w_s, calibration):
+    async def measure(self, robot, image, feature, H_w_s, calibration, sensor=None):
         await asyncio.sleep(0)
         return {"id": feature.id, "robot": robot, "posture": feature.posture, "status": "OK"}
 
