@@ -11,6 +11,7 @@ per-run pieces: `instruments()` for a calibration, `robot_setups()` for a measur
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -20,7 +21,14 @@ from drivers.errors import DeviceError
 from station.calibration.artefact_config import ArtefactConfig, load_artefacts
 from station.calibration.cell import CellData
 from station.calibration.instruments import Instruments
-from station.calibration.methods import METHODS, Method, PoseSource, pose_source, run_calibration
+from station.calibration.methods import (
+    METHODS,
+    Method,
+    PoseSource,
+    pose_source,
+    run_calibration,
+    sensor_model,
+)
 from station.calibration.procedure import Procedure
 from station.config import StationConfig, load_station_config
 from station.config.calibration_postures import CalibrationPostures, load_calibration_postures
@@ -29,6 +37,7 @@ from station.features import FeatureList, load_features
 from station.kinematics import RobotModel, load_robot_model
 from station.kinematics.model_config import load_robot_config
 from station.quality.feature_uncertainty import ChainUncertainty
+from station.sensorcal.board import load_board
 from station.store.calibrations import CalibrationStore
 from station.store.results import ResultStore
 from station.vision.sensor import SensorModel, load_sensor_model
@@ -91,6 +100,7 @@ class Station:
         sensors = {r.name: load_sensor_model(base / r.sensor_file) for r in config.robots}
         models = {r.name: load_robot_model(base / r.model_file) for r in config.robots}
         postures = load_calibration_postures(base / cp_file) if cp_file else None
+        board = load_board(base / config.boards_file) if config.boards_file else None
         measuring = {r.name: [f.posture for f in features.for_robot(r.name)] for r in config.robots}
         state = state_dir if state_dir is not None else base / config.station.state_dir
         return cls(
@@ -107,7 +117,8 @@ class Station:
                 measuring,
                 models,
                 postures,
-                {a.robot: a.posture for a in config.quality.drift.artefacts},
+                board=board,
+                drift_postures={a.robot: a.posture for a in config.quality.drift.artefacts},
             ),
             drivers=drivers,
             calibrations=CalibrationStore(state / "calibrations.sqlite"),
@@ -146,8 +157,26 @@ class Station:
         method); the complete record, not stored. `cell`: instead of `self.cell` (benches that
         shorten a campaign)."""
         return await run_calibration(
-            method, proc, self.instruments(), self.cell if cell is None else cell, robots
+            method,
+            proc,
+            self.instruments(),
+            self.calibration_cell() if cell is None else cell,
+            robots,
         )
+
+    def active_sensor(self, robot: str) -> tuple[SensorModel, int | None]:
+        """Robot `robot`'s sensor model and the id of the sensor calibration it comes from:
+        its active sensor calibration, or the nominal file (None) before there is one."""
+        record = self.calibrations.active_sensor(robot)
+        if record is None:
+            return self.sensors[robot], None
+        return sensor_model(robot, record.record, self.sensors[robot]), record.id
+
+    def calibration_cell(self) -> CellData:
+        """The cell for a calibration: each robot's sensor as its active sensor calibration
+        says (the global calibrations measure with it), else the nominal file."""
+        sensors = {r: self.active_sensor(r)[0] for r in self.sensors}
+        return dataclasses.replace(self.cell, sensors=sensors)
 
     def robot_setups(
         self, robots: list[str] | None = None, methods: Mapping[str, str] | None = None
@@ -161,9 +190,8 @@ class Station:
                 continue
             wanted = (methods or {}).get(robot.name, robot.calibration_method)
             record = self.calibrations.active(robot.name)
-            setup = RobotSetup(
-                self.drivers.robots[robot.name], self.sensors[robot.name], None, None
-            )
+            sensor, sensor_id = self.active_sensor(robot.name)
+            setup = RobotSetup(self.drivers.robots[robot.name], sensor, None, None)
             if record is None:
                 setup.unusable = f"robot {robot.name} has no active calibration"
             elif record.method != wanted:
@@ -173,7 +201,11 @@ class Station:
                 )
             else:
                 setup.poses = pose_source(robot.name, record.record)
-                setup.calibration = {"method": record.method, "id": record.id}
+                setup.calibration = {
+                    "method": record.method,
+                    "id": record.id,
+                    "sensor_calibration": sensor_id,
+                }
                 setup.uncertainty = ChainUncertainty(
                     robot.name, record.record, self.repeatability_mm.get(robot.name)
                 )

@@ -30,11 +30,13 @@ RUNNING_STATES = frozenset(
 
 
 class CalibrationMethod(StrEnum):
-    """Method 1 (a pose per posture), 2 (kinematic model) and 2c (with compliance)."""
+    """Method 1 (a pose per posture), 2 (kinematic model) and 2c (with compliance): global
+    calibrations; "sensor": each sensor's own camera and laser planes (a local calibration)."""
 
     POSTURE = "posture"
     KINEMATIC = "kinematic"
     KINEMATIC_COMPENSATED = "kinematic_compensated"
+    SENSOR = "sensor"
 
 
 class _Strict(BaseModel):
@@ -133,10 +135,12 @@ COMMAND_PAYLOADS: dict[str, type[Command]] = {
 
 
 class CalibrationRef(_Open):
-    """Which calibration measured a feature."""
+    """Which calibration measured a feature: the global one (`method`, `id`) and the sensor
+    calibration whose model the vision used (`sensor_calibration`; None: the nominal file)."""
 
     method: CalibrationMethod
     id: int
+    sensor_calibration: int | None = None
 
 
 class PostureTiming(_Open):
@@ -278,6 +282,7 @@ class CalibrationPublication(_Open):
 
     robot: str
     calibration: CalibrationSummary | None
+    sensor_calibration: CalibrationSummary | None = None
 
 
 class CalibrationHistoryEntry(_Open):
@@ -395,6 +400,8 @@ class StatusReply(_Open):
     devices_t: str
     calibrations: dict[str, CalibrationSummary | None]
     alarms: list[SpcAlarm] = Field(default_factory=list)  # the newest SPC alarms, oldest first
+    sensor_calibrations: dict[str, CalibrationSummary | None] = Field(default_factory=dict)
+    warnings: list[str] = Field(default_factory=list)
     # per robot with a reference artefact: its last drift check (None before the first)
     drift: dict[str, DriftStatus | None] = Field(default_factory=dict)
 

@@ -91,6 +91,26 @@ def _log_workers(started: asyncio.Future[list[int]]) -> None:
     log.info("vision workers up (pids %s)", started.result())
 
 
+def calibration_warnings(
+    calibrations: dict[str, CalibrationSummary | None],
+    sensors: dict[str, CalibrationSummary | None],
+) -> list[str]:
+    """What `status` warns about per robot: no sensor calibration (the vision measures with the
+    nominal sensor file), or a global calibration made before the active sensor calibration
+    (the order is sensor, then global: the global one was measured with another sensor model)."""
+    out = []
+    for robot, sensor in sensors.items():
+        glob = calibrations.get(robot)
+        if sensor is None:
+            out.append(f"{robot}: no sensor calibration; the vision uses the nominal sensor file")
+        elif glob is not None and glob.id < sensor.id:
+            out.append(
+                f"{robot}: global calibration {glob.id} is older than sensor calibration "
+                f"{sensor.id}; calibrate {robot} globally again (order: sensor, then global)"
+            )
+    return out
+
+
 class StationDaemon:
     """The daemon (see the module docstring)."""
 
@@ -133,7 +153,8 @@ class StationDaemon:
         )
         self._alarms: deque[SpcAlarm] = deque(maxlen=q.alarms_kept)
         self.studies = StudyStore(self.results.path.parent / "studies")
-        # drift checks on the reference artefacts (issue 17): the monitor and the schedule
+        self._active_sensor_calibrations: dict[str, CalibrationSummary | None] = {}
+        # drift checks on the reference artefacts (docs/quality.md): the monitor and schedule
         dq = q.drift
         self.drift = DriftMonitor(
             self.results.path.parent, DriftSettings(dq.threshold_mm, dq.consecutive)
@@ -266,15 +287,23 @@ class StationDaemon:
             devices_t=devices_t,
             calibrations=self._active_calibrations,
             alarms=list(self._alarms),
+            sensor_calibrations=self._active_sensor_calibrations,
+            warnings=calibration_warnings(
+                self._active_calibrations, self._active_sensor_calibrations
+            ),
             drift=self._drift_status(),
         )
         self._status, self._status_payload = status, status.model_dump(mode="json")
 
     def _refresh_active_calibrations(self) -> None:
+        names = [r.name for r in self.config.robots]
         summaries = self.calibrations.active_summaries()
         self._active_calibrations = {
-            r.name: None if r.name not in summaries else CalibrationSummary(**summaries[r.name])
-            for r in self.config.robots
+            r: None if r not in summaries else CalibrationSummary(**summaries[r]) for r in names
+        }
+        sensors = self.calibrations.active_summaries(sensor=True)
+        self._active_sensor_calibrations = {
+            r: None if r not in sensors else CalibrationSummary(**sensors[r]) for r in names
         }
         self._refresh_status()
 
@@ -405,7 +434,7 @@ class StationDaemon:
             command.robots,
             self.operator,
             self.station.instruments(),
-            self.station.cell,
+            self.station.calibration_cell(),
             self.calibrations,
             on_event=lambda e: self._publish(
                 self.keys.progress, CalibrationProgress(kind="calibration", run_id=run_id, event=e)
@@ -420,11 +449,14 @@ class StationDaemon:
         self._refresh_active_calibrations()
         self._drift_pending.update(robots)
         for robot in robots:
-            summary = self._active_calibrations[robot]
-            self._publish(
-                self.keys.calibration(robot),
-                CalibrationPublication(robot=robot, calibration=summary),
-            )
+            self._publish(self.keys.calibration(robot), self._calibration_publication(robot))
+
+    def _calibration_publication(self, robot: str) -> CalibrationPublication:
+        return CalibrationPublication(
+            robot=robot,
+            calibration=self._active_calibrations[robot],
+            sensor_calibration=self._active_sensor_calibrations[robot],
+        )
 
     def _ack(self, command: AckCommand) -> AckReply:
         self.operator.ack(command.run_id, command.seq, command.note)
@@ -441,18 +473,17 @@ class StationDaemon:
             raise ValueError(f"calibration_id: {exc}") from None
         self._refresh_active_calibrations()
         self._drift_pending.add(command.robot)
-        summary = self._active_calibrations[command.robot]
-        self._publish(
-            self.keys.calibration(command.robot),
-            CalibrationPublication(robot=command.robot, calibration=summary),
-        )
+        publication = self._calibration_publication(command.robot)
+        self._publish(self.keys.calibration(command.robot), publication)
         log.info(
             "robot %s: calibration %d activated (%s)",
             command.robot,
             command.calibration_id,
             command.reason,
         )
-        return ActivateReply(robot=command.robot, calibration=summary)
+        sensor = publication.sensor_calibration
+        activated = sensor if sensor and sensor.id == command.calibration_id else None
+        return ActivateReply(robot=command.robot, calibration=activated or publication.calibration)
 
     async def _reset(self, _command: EmptyCommand) -> ResetReply:
         """Leave FAULT for idle (robots in alarm are sent RESET first), unless a device the

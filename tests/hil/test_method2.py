@@ -45,7 +45,7 @@ from station.calibration.method2_procedure import (
     calibrate_kinematic_compensated,
     handeye_by_target_chain,
 )
-from station.calibration.methods import pose_source
+from station.calibration.methods import pose_source, run_calibration
 from station.calibration.procedure import Procedure, StepFailed
 from station.config import ConfigError, read_toml
 from station.config.calibration_postures import (
@@ -97,14 +97,31 @@ def spread(postures: list[int], k: int) -> list[int]:
     return [postures[i] for i in np.linspace(0, len(postures) - 1, k).round().astype(int)]
 
 
-def test_method2_and_2c_through_the_drivers(sim_station):
-    asyncio.run(asyncio.wait_for(_accuracy(sim_station), 240))
+# The world's sensors: its own units (config/sim/world.toml `sensor_truth`), calibrated first as
+# a station does (with the nominal file the target spheres of the hand-eye step are off by mm;
+# slow: the sensor procedure renders 30 board frames), or the per-unit sensor term switched off
+# (`[sensor_units] enabled = false`: every sensor its nominal file; the default suite).
+SENSOR_WORLDS = [
+    pytest.param(False, id="sensor-units-off"),
+    pytest.param(
+        True, id="own-sensor-units-calibrated", marks=[pytest.mark.slow, pytest.mark.timeout(1500)]
+    ),
+]
 
 
-async def _accuracy(sim_station):
-    async with sim_station([ROBOT]) as (cell, station):
+@pytest.mark.parametrize("sensor_units", SENSOR_WORLDS)
+def test_method2_and_2c_through_the_drivers(sim_station, sensor_units):
+    asyncio.run(asyncio.wait_for(_accuracy(sim_station, sensor_units), 900))
+
+
+async def _accuracy(sim_station, sensor_units):
+    async with sim_station([ROBOT], sensor_units=sensor_units) as (cell, station):
         ins = station.instruments()
-        data = cell_data(station)
+        if sensor_units:
+            proc = Procedure("test-sensor", SimOperator(cell))
+            sensor = await run_calibration("sensor", proc, ins, station.cell, [ROBOT])
+            station.calibrations.add("sensor", [ROBOT], sensor)
+        data = station.calibration_cell()
         scored = spread(data.postures[ROBOT], SCORED)
         world = cell.world
         truth = world.robots[ROBOT].truth
