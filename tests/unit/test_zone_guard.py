@@ -98,7 +98,11 @@ def setup(cell: Cell, robot: str, fail_at: int | None = None, error: Exception |
     drivers = SimpleNamespace(motion=motion, joints=Linked(), camera=Camera())
     sensor = SimpleNamespace(exposure=SimpleNamespace(exposure_us=100.0))
     return SimpleNamespace(
-        drivers=drivers, sensor=sensor, poses=lambda p, q: np.eye(4), calibration={}
+        drivers=drivers,
+        sensor=sensor,
+        poses=lambda p, q: np.eye(4),
+        calibration={},
+        uncertainty=None,  # no U95 in this fake cell
     )
 
 
