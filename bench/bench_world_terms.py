@@ -33,7 +33,7 @@ def flange_positions(world: World, approach: float) -> np.ndarray:
     out = []
     for p in programs:
         r = world.robot(p["robot"])
-        q = r.truth.nominal.joints_from_controller(np.radians(p["joints_deg"]))
+        q = r.truth.joints_from_controller(np.radians(p["joints_deg"]))
         out.append(r.truth.H_w_f(q, np.full(6, approach), dT)[:3, 3])
     return np.array(out)
 

@@ -14,8 +14,9 @@ arm temperature above the reference, Δq_i = τ_i / k_i the joint compliance und
 Beyond the joints: the L and U links bend as cantilever beams under their own weight and the
 load beyond them (deflection F L³/3EI + w L⁴/8EI, end slope F L²/2EI + w L³/6EI: a law the
 estimators' joint compliance does not contain), and every link length grows with the arm
-temperature (α ΔT). The controller convention is the nominal model's
-(`RobotModel.joints_from_controller`); mm, rad, kg, N inside.
+temperature (α ΔT). The drawing's DH table and controller convention come from the world file's
+`[robot_build]` (the sim's own copy: nothing here reads the station's robot model or uses
+`station.kinematics`); mm, rad, kg, N inside.
 """
 
 from __future__ import annotations
@@ -24,9 +25,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from sim_devices.world_config import RobotTruth, WorldConfig
+from sim_devices.world_config import RobotBuild, RobotTruth, WorldConfig
 from station.geometry import compose, from_axis_angle, from_rpy, invert, rot_z
-from station.kinematics.robot_model import RobotModel
 
 # kg·mm²/s² per N·m: torques below are computed from kg, mm and mm/s².
 NM = 1e6
@@ -53,7 +53,9 @@ class TruthRobot:
     """
 
     name: str
-    nominal: RobotModel
+    theta_offset_rad: np.ndarray  # (n,): the drawing's θ offsets
+    controller_sign: np.ndarray  # (n,): q = sign · q_ctrl + offset
+    controller_offset_rad: np.ndarray
     H_w_b: np.ndarray
     link_constants: np.ndarray  # (n, 4, 4): M_i · E_i at the reference temperature
     zero_offsets_rad: np.ndarray
@@ -71,17 +73,18 @@ class TruthRobot:
     def from_config(
         cls,
         truth: RobotTruth,
-        nominal: RobotModel,
+        build: RobotBuild,
         world: WorldConfig,
         rng: np.random.Generator,
     ) -> TruthRobot:
         """The truth of one robot; `rng` (the robot's own stream) draws the per-joint terms
         whose magnitudes the world file gives (transmission harmonics, thermal zero drift)."""
         H_w_b = compose(truth.H_w_b_design.H, truth.H_w_b_error.H)
-        n = nominal.n_joints
+        n = len(build.a_mm)
+        alpha = np.radians(build.alpha_deg)
         consts = []
         for i in range(n):
-            M = _link_constant(nominal.a_mm[i], nominal.d_mm[i], nominal.alpha_rad[i])
+            M = _link_constant(build.a_mm[i], build.d_mm[i], alpha[i])
             e = truth.link_errors[i] if world.robot_terms.geometric_link_errors else (0.0,) * 6
             consts.append(M @ from_rpy(*np.radians(e[3:]), e[:3]))
         # Always draw in the same order, so that a switch leaves the other terms' values alone.
@@ -101,7 +104,9 @@ class TruthRobot:
         g_w = np.array([0.0, 0.0, -world.gravity_mm_s2])
         return cls(
             name=truth.name,
-            nominal=nominal,
+            theta_offset_rad=np.radians(build.theta_offset_deg),
+            controller_sign=np.array(build.controller_sign, float),
+            controller_offset_rad=np.radians(build.controller_offset_deg),
             H_w_b=H_w_b,
             link_constants=np.stack(consts),
             zero_offsets_rad=np.radians(truth.joint_zero_offsets_deg),
@@ -124,11 +129,19 @@ class TruthRobot:
             zero_drift_rad_per_c=drift if th.enabled else np.zeros(n),
         )
 
+    def joints_from_controller(self, q_ctrl_rad: np.ndarray) -> np.ndarray:
+        """Model-convention joint angles (rad) from the controller's."""
+        return self.controller_sign * np.asarray(q_ctrl_rad, float) + self.controller_offset_rad
+
+    def joints_to_controller(self, q_rad: np.ndarray) -> np.ndarray:
+        """Controller joint angles (rad) from the model convention's."""
+        return self.controller_sign * (np.asarray(q_rad, float) - self.controller_offset_rad)
+
     def frames(self, q_rad: np.ndarray, delta_t_c: float = 0.0) -> np.ndarray:
         """H_b_i, i = 0..n (0 the base, n the flange) at link angles q (offsets and zero errors
         added here), links grown by the temperature rise `delta_t_c`: (n+1, 4, 4). Rigid links."""
         out = [np.eye(4)]
-        theta = np.asarray(q_rad, float) + self.nominal.theta_offset_rad + self.zero_offsets_rad
+        theta = np.asarray(q_rad, float) + self.theta_offset_rad + self.zero_offsets_rad
         grow = 1.0 + self.expansion_per_c * delta_t_c
         for i, M in enumerate(self.link_constants):
             Rz = np.eye(4)

@@ -37,7 +37,6 @@ from station.geometry import (
     transform_vectors,
     translation,
 )
-from station.kinematics.robot_model import load_robot_model
 from station.vision.sensor import SensorModel, load_sensor_model
 
 Tool = Literal["sensor", "target"]
@@ -99,9 +98,9 @@ class World:
         self._arm_sys = _ArmField.draw(config.arm_systematics, self._stream("arm-systematic"))
         self.robots: dict[str, RobotState] = {}
         for rc in config.robots:
-            nominal = load_robot_model(base_dir / rc.model_file)
-            truth = TruthRobot.from_config(rc, nominal, config, self._stream(f"truth-{rc.name}"))
-            q0 = nominal.joints_from_controller(np.radians(rc.calibration_joints_deg))
+            build = config.robot_build
+            truth = TruthRobot.from_config(rc, build, config, self._stream(f"truth-{rc.name}"))
+            q0 = truth.joints_from_controller(np.radians(rc.calibration_joints_deg))
             self.robots[rc.name] = RobotState(
                 truth=truth,
                 config=rc,
@@ -214,8 +213,8 @@ class World:
         """
         r = self.robot(name)
         seen = self._rng(f"robot-{name}").normal(0, np.radians(r.config.encoder_sigma_deg), 6)
-        q_reported = r.truth.nominal.joints_from_controller(np.asarray(q_ctrl_cmd_rad, float))
-        return self.robot_at(name, r.truth.nominal.joints_to_controller(q_reported + seen))
+        q_reported = r.truth.joints_from_controller(np.asarray(q_ctrl_cmd_rad, float))
+        return self.robot_at(name, r.truth.joints_to_controller(q_reported + seen))
 
     def robot_at(self, name: str, q_ctrl_reported_rad: np.ndarray) -> np.ndarray:
         """The robot came to rest where its encoders read `q_ctrl_reported_rad` (ctrl, rad).
@@ -225,7 +224,7 @@ class World:
         the reported joints unchanged. The sim robot controller calls this on arrival.
         """
         r = self.robot(name)
-        q = r.truth.nominal.joints_from_controller(np.asarray(q_ctrl_reported_rad, float))
+        q = r.truth.joints_from_controller(np.asarray(q_ctrl_reported_rad, float))
         moved = q - r.q_reported_rad
         r.approach = np.where(np.abs(moved) > _FLANK_CHANGE_RAD, np.sign(moved), r.approach)
         self.advance_clock(self.config.clock.move_s)
@@ -234,7 +233,7 @@ class World:
         )
         r.q_reported_rad = q
         r.q_link_rad = q + hidden
-        return r.truth.nominal.joints_to_controller(q)
+        return r.truth.joints_to_controller(q)
 
     def H_w_f(self, name: str) -> np.ndarray:
         """True flange pose of robot `name` in W."""

@@ -96,11 +96,34 @@ class BenchTruth(StrictModel):
     H_a_g: PoseConfig
 
 
+Six = tuple[float, float, float, float, float, float]
+
+
+class RobotBuild(StrictModel):
+    """The robot type as built to the manufacturer's drawing (standard DH, mm and degrees).
+
+    A_i = Rz(θ_i) · Tz(d_i) · Tx(a_i) · Rx(α_i), θ_i = q_i + theta_offset_i; each robot's
+    link_errors and joint_zero_offsets_deg come on top. Model joint q = controller_sign ·
+    q_ctrl + controller_offset. The sim's own copy of the drawing: the truth never reads the
+    station's robot model file or code.
+    """
+
+    a_mm: Six
+    d_mm: Six
+    alpha_deg: Six
+    theta_offset_deg: Six
+    controller_sign: tuple[Literal[1, -1], ...] = Field(min_length=6, max_length=6)
+    controller_offset_deg: Six
+
+
 class RobotTruth(StrictModel):
     """One robot: install pose, link errors, compliance, repeatability and its tooling."""
 
     name: str
-    model_file: str = Field(description="nominal robot model (the estimator's starting point)")
+    model_file: str = Field(
+        description="nominal robot model the integrator's offline programs use "
+        "(sim_devices/postures.py); the truth reads robot_build instead"
+    )
     H_w_b_design: PoseConfig
     H_w_b_error: PoseConfig
     link_errors: list[tuple[float, float, float, float, float, float]] = Field(
@@ -248,6 +271,7 @@ class WorldConfig(StrictModel):
     target: TargetTruth
     bench: BenchTruth
     robots: list[RobotTruth] = Field(min_length=1)
+    robot_build: RobotBuild
     robot_terms: RobotTerms = Field(default_factory=RobotTerms)
     transmission_error: TransmissionErrorTruth = Field(default_factory=TransmissionErrorTruth)
     backlash: BacklashTruth = Field(default_factory=BacklashTruth)

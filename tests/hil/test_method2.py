@@ -55,6 +55,7 @@ from station.config.calibration_postures import (
 )
 from station.geometry import invert, pose_difference, transform_points
 from station.kinematics import fk_batch
+from station.kinematics.robot_model import load_robot_model
 from tests.hil.conftest import CONFIG, WORLD
 
 CP_FILE = CONFIG / "calibration_postures.toml"
@@ -86,7 +87,7 @@ async def score(
         H_true = world.H_w_s(ROBOT)
         p_true = transform_points(H_true, P_S)
         errors.append(float(np.linalg.norm(transform_points(source(posture, q), P_S) - p_true)))
-        nominal = truth.nominal
+        nominal = load_robot_model(CONFIG / "robots" / "up50n.toml")
         H_nom = truth.H_w_b @ fk_batch(nominal, nominal.joints_from_controller(q)[None])[0]
         model_only.append(float(np.linalg.norm(transform_points(H_nom @ H_f_s_true, P_S) - p_true)))
     return errors, model_only
