@@ -7,9 +7,11 @@ import json
 import platform
 import statistics
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
+
+NOT_MEASURED = "not measured"
 
 
 def median_time_s(fn: Callable[[], object], repeats: int, inner: int = 1) -> float:
@@ -43,17 +45,18 @@ def machine() -> dict[str, Any]:
 
 def report(
     title: str,
-    figures: dict[str, float],
+    figures: Mapping[str, float | None],
     json_path: Path | None,
     extra: dict[str, Any] | None = None,
 ) -> None:
     """Print `figures` as a two-column table and write them (with the machine and `extra`, e.g.
-    the settings of the run) to json_path."""
+    the settings of the run) to json_path. A None figure was not measured: printed as such,
+    written as JSON null."""
     width = max(len(k) for k in figures)
     print(title)
     print("-" * (width + 16))
     for key, value in figures.items():
-        print(f"{key:<{width}}  {value:>12.6g}")
+        print(f"{key:<{width}}  {NOT_MEASURED if value is None else f'{value:>12.6g}'}")
     if json_path is not None:
         json_path.parent.mkdir(parents=True, exist_ok=True)
         payload = {

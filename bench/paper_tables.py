@@ -43,7 +43,6 @@ A method that is not in METHODS, or whose calibration fails, gets null figures a
 from __future__ import annotations
 
 import asyncio
-import json
 import logging
 import re
 import tempfile
@@ -53,7 +52,7 @@ from typing import Any
 
 import numpy as np
 
-from bench.common import machine, parser
+from bench.common import parser, report
 from bench.harness import ROOT, BenchStation, feature_errors
 from drivers.errors import DeviceError
 from sim_devices.cell import vin
@@ -585,15 +584,11 @@ def main() -> None:
         run(args.world, args.repeats, args.loads, budget, not args.budget_only)
     )
     print_tables(raws, args.repeats, args.loads)
-    width = max(len(k) for k in figures)
-    print("paper_tables (simulated station, real drivers)")
-    print("-" * (width + 16))
-    for key, value in figures.items():
-        print(f"{key:<{width}}  {NOT_AVAILABLE if value is None else f'{value:>12.4f}'}")
-    if args.json is not None:
-        args.json.parent.mkdir(parents=True, exist_ok=True)
-        payload = {
-            "figures": figures,
+    report(
+        "paper_tables (simulated station, real drivers)",
+        figures,
+        args.json,
+        {
             "not_run": {s: r for s, r in raws.items() if isinstance(r, str)},
             "tables": _jsonable({s: r for s, r in raws.items() if not isinstance(r, str)}),
             "settings": {
@@ -603,11 +598,8 @@ def main() -> None:
                 "world": str(args.world),
             },
             "wall_s": time.perf_counter() - t0,
-            "machine": machine(),
-            "date": time.strftime("%Y-%m-%d"),
-        }
-        args.json.write_text(json.dumps(payload, indent=2) + "\n")
-        print(f"wrote {args.json}")
+        },
+    )
 
 
 if __name__ == "__main__":

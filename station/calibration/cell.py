@@ -3,7 +3,10 @@ the body frame from the fixture fiducials (H_w_t) and the target frame from its 
 
 from __future__ import annotations
 
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
+
+import numpy as np
 
 from station.calibration.artefact_config import ArtefactConfig
 from station.calibration.instruments import Instruments, tracker_point
@@ -28,20 +31,35 @@ class CellData:
     calibration_postures: CalibrationPostures | None = None
 
 
+async def _shoot_nests(
+    proc: Procedure,
+    ins: Instruments,
+    names: Iterable[str],
+    step: str,
+    prompt: Callable[[str], str],
+    location: str,
+) -> dict[str, np.ndarray]:
+    """One tracker shot per nest (T, mm): the SMR asked for by `prompt(name)` at the operator
+    location [`location`, index], step `{step}.{name}`."""
+    return {
+        name: await tracker_point(proc, ins, f"{step}.{name}", prompt(name), [location, str(i)])
+        for i, name in enumerate(names)
+    }
+
+
 async def measure_body_frame(proc: Procedure, ins: Instruments, cell: CellData) -> RegisteredFrame:
     """H_w_t from the fixture's fiducials (all re-measured when one is over its limit)."""
     fiducials = cell.artefacts.fixture.fiducials()
 
     async def attempt() -> RegisteredFrame:
-        measured = {}
-        for i, name in enumerate(fiducials):
-            measured[name] = await tracker_point(
-                proc,
-                ins,
-                f"fiducials.{name}",
-                f"Place the SMR in fixture fiducial nest {name}",
-                ["fiducial", str(i)],
-            )
+        measured = await _shoot_nests(
+            proc,
+            ins,
+            fiducials,
+            "fiducials",
+            lambda name: f"Place the SMR in fixture fiducial nest {name}",
+            "fiducial",
+        )
         return body_frame(fiducials, measured, cell.artefacts.limits.fiducial_residual_mm)
 
     frame = await proc.retry("fiducials", attempt)
@@ -59,15 +77,14 @@ async def target_nests_by_tracker(
     step = f"{robot}.posture{posture}"
 
     async def attempt() -> RegisteredFrame:
-        measured = {}
-        for i, name in enumerate(nests):
-            measured[name] = await tracker_point(
-                proc,
-                ins,
-                f"{step}.{name}",
-                f"Place the SMR in target nest {name} ({robot} at posture {posture})",
-                ["target_nest", str(i)],
-            )
+        measured = await _shoot_nests(
+            proc,
+            ins,
+            nests,
+            step,
+            lambda name: f"Place the SMR in target nest {name} ({robot} at posture {posture})",
+            "target_nest",
+        )
         return target_frame(nests, measured, cell.artefacts.limits.nest_residual_mm)
 
     return await proc.retry(step, attempt)
