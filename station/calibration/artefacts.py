@@ -139,7 +139,9 @@ def key_frame(
     dof = max(len(centred) - 3, 1)
     wall_rms = float(np.sqrt(np.sum(across**2) / dof))
     # 1σ of the common direction of two parallel line fits: σ_across / √(Σ along²)
-    x_unc = float(np.degrees(wall_rms / max(np.sqrt(np.sum(along**2)), 1e-12)))
+    # (no spread along the slot within a wall: no direction at all)
+    along_norm = float(np.sqrt(np.sum(along**2)))
+    x_unc = float(np.degrees(wall_rms / along_norm)) if along_norm > 1e-9 else float("inf")
     if span < KEYWAY_MIN_SPAN_MM or x_unc > max_x_uncertainty_deg:
         raise CalibrationError(
             f"{name}: keyway: points span {span:.2f} mm along the slot (min "

@@ -9,7 +9,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from station.calibration.artefact_config import ArtefactConfig
-from station.calibration.instruments import Instruments, tracker_point
+from station.calibration.instruments import Instruments, tracker_point, tracker_shot
 from station.calibration.procedure import Procedure
 from station.calibration.tracker_frames import RegisteredFrame, body_frame, target_frame
 from station.config.calibration_postures import CalibrationPostures
@@ -17,6 +17,9 @@ from station.kinematics import RobotModel
 from station.vision.sensor import SensorModel
 
 MOVE_TIMEOUT_S = 120.0
+# Tracker shots averaged per seated SMR (fiducials, target nests): the tracker's random error
+# (air turbulence, ADM/angle noise) drops by √n; its systematics and the SMR's seating do not.
+NEST_SHOTS = 4
 
 
 @dataclass(frozen=True)
@@ -39,12 +42,14 @@ async def _shoot_nests(
     prompt: Callable[[str], str],
     location: str,
 ) -> dict[str, np.ndarray]:
-    """One tracker shot per nest (T, mm): the SMR asked for by `prompt(name)` at the operator
-    location [`location`, index], step `{step}.{name}`."""
-    return {
-        name: await tracker_point(proc, ins, f"{step}.{name}", prompt(name), [location, str(i)])
-        for i, name in enumerate(names)
-    }
+    """The mean of NEST_SHOTS tracker shots per nest (T, mm): the SMR asked for by
+    `prompt(name)` at the operator location [`location`, index], step `{step}.{name}`."""
+    measured = {}
+    for i, name in enumerate(names):
+        first = await tracker_point(proc, ins, f"{step}.{name}", prompt(name), [location, str(i)])
+        repeats = [await tracker_shot(proc, ins, f"{step}.{name}") for _ in range(NEST_SHOTS - 1)]
+        measured[name] = np.mean([first, *repeats], axis=0)
+    return measured
 
 
 async def measure_body_frame(proc: Procedure, ins: Instruments, cell: CellData) -> RegisteredFrame:

@@ -19,7 +19,7 @@ from station.calibration.procedure import Procedure
 from station.vision.sensor import SensorModel
 
 ARM_POINT_TIMEOUT_S = 600.0
-KEY_POINTS = {"face": 15, "pin": 10, "keyway_left": 12, "keyway_right": 12}
+KEY_POINTS = {"face": 30, "pin": 20, "keyway_left": 24, "keyway_right": 24}
 SPHERE_POINTS = 12
 
 

@@ -34,6 +34,8 @@ from station.calibration.method1 import (
 from station.calibration.procedure import Procedure, jsonable
 from station.calibration.tracker_frames import RegisteredFrame
 
+PLATE_IMAGES = 4
+
 
 async def calibrate_robot(
     proc: Procedure, ins: Instruments, cell: CellData, robot: str, H_w_t: np.ndarray
@@ -55,15 +57,19 @@ async def calibrate_robot(
     plate = {f"S{i + 1}": np.array(c) for i, c in enumerate(art.sphere_plate.centers_p_mm)}
 
     async def plate_attempt() -> SensorInArm:
-        seen = await sensor_spheres(
-            proc,
-            ins,
-            f"{robot}.plate.sensor",
-            robot,
-            cell.sensors[robot],
-            plate,
-            art.sphere_plate.radius_mm,
-        )
+        images = [
+            await sensor_spheres(
+                proc,
+                ins,
+                f"{robot}.plate.sensor{k + 1}",
+                robot,
+                cell.sensors[robot],
+                plate,
+                art.sphere_plate.radius_mm,
+            )
+            for k in range(PLATE_IMAGES)
+        ]
+        seen = {n: np.mean([c[n] for c in images], axis=0) for n in plate}
         probed = await probe_spheres(
             proc,
             ins,
