@@ -2,11 +2,12 @@
 
 Accuracy bound (derived, per posture, evaluated at the feature point 200 mm in front of the
 sensor, ~250 mm along the key axis and ~60 mm off it):
-- each key frame's rotation about its z axis is known to ~0.025° (30 mm keyway, arm σ 0.0125 mm,
-  24 wall points); the two keys' errors act about the key axis, so their lever is the ~60 mm
-  offset of the feature point from it: ~0.035 mm together;
-- the key faces' tilt (45 mm face, 15 points) ~0.005° at 250 mm: ~0.02 mm;
-- the target frame from four nests 110-140 mm apart, tracker σ 0.02-0.03 mm: ~0.03 mm;
+- each key frame's rotation about its z axis is known to ~0.01° (60 mm keyway, arm σ 0.0125 mm,
+  48 wall points); the two keys' errors act about the key axis, so their lever is the ~60 mm
+  offset of the feature point from it: ~0.015 mm together;
+- the key faces' tilt (75 mm face, 30 points) ~0.003° at 250 mm: ~0.015 mm;
+- the target frame from four nests 180-390 mm apart, tracker σ 0.02-0.03 mm averaged over
+  NEST_SHOTS shots: ~0.01 mm;
 - hidden robot repeatability and re-mount repeatability: ~0.02 mm (config/sim/world.toml: 1σ
   0.00045° per joint hidden from the encoders, ~0.02 mm at the sensor);
 - the realistic world's terms that change between the calibration and the scoring visit of a
@@ -26,7 +27,7 @@ import pytest
 
 from sim_devices.operator import SimOperator
 from station.assembly import Station
-from station.calibration.cell import CellData
+from station.calibration.cell import NEST_SHOTS, CellData
 from station.calibration.errors import CalibrationError
 from station.calibration.method1_procedure import calibrate_method1
 from station.calibration.procedure import Procedure, StepFailed
@@ -62,7 +63,7 @@ async def _method1_accuracy(sim_station):
             )
         print("method1 posture errors at the feature point (mm):", np.round(errors, 4))
         assert max(errors) < 0.15, errors
-        assert record["workload"]["tracker"] == 6 + 4 * len(POSTURES)
+        assert record["workload"]["tracker"] == (6 + 4 * len(POSTURES)) * NEST_SHOTS
         assert any(p.action["do"] == "place_smr" for p in operator.prompts)
 
 

@@ -37,7 +37,7 @@ from sim_devices.operator import SimOperator
 from sim_devices.postures import make_calibration_programs, make_programs
 from sim_devices.world_config import load_world_config
 from station.assembly import Station
-from station.calibration.cell import CellData
+from station.calibration.cell import NEST_SHOTS, CellData
 from station.calibration.errors import CalibrationError
 from station.calibration.instruments import Instruments
 from station.calibration.method2_procedure import (
@@ -130,7 +130,7 @@ async def _accuracy(sim_station):
         assert he_deg < 0.2
         assert all(e < m + 0.5 for e, m in zip(err2, model_only, strict=True)), (err2, model_only)
         w = rec2["workload"]
-        assert w["tracker"] == 6 + 20  # fiducials + two sweeps of 10
+        assert w["tracker"] == 6 * NEST_SHOTS + 20  # fiducials (averaged) + two sweeps of 10
         assert w["images"] >= 1
 
         operator = SimOperator(cell)
