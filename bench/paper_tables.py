@@ -47,6 +47,7 @@ import logging
 import re
 import tempfile
 import time
+import warnings
 from pathlib import Path
 from typing import Any
 
@@ -443,7 +444,19 @@ def figures_of(suffix: str, raw: dict[str, Any] | None) -> dict[str, float | Non
         f"floor_{table}_error_max_mm_{suffix}": lambda r: max_abs(r["cmm_floor_errors"]),
         f"calibration_s_{suffix}": lambda r: r["calibration_s"],
     }
-    return {k: (None if raw is None else float(fn(raw))) for k, fn in keys.items()}
+    return {k: (None if raw is None else _figure(fn, raw)) for k, fn in keys.items()}
+
+
+def _figure(fn: Any, raw: dict[str, Any]) -> float | None:
+    """fn(raw) as a float; None (not measured) when its list is empty or it is NaN, e.g. a pass
+    whose features all failed on a loaded machine."""
+    try:
+        with np.errstate(all="ignore"), warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)  # np.median of an empty list
+            value = float(fn(raw))
+    except ValueError:  # max() of an empty sequence
+        return None
+    return None if np.isnan(value) else value
 
 
 def paper_figures() -> dict[str, float]:

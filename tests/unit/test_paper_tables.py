@@ -126,3 +126,25 @@ def test_paper_tables_smoke(tmp_path: Path) -> None:
     assert 0 < figures["t2_sigma_max_mm_method1"] < figures["t3_sigma_max_mm_method1"]
     assert figures["all_features_measured_method1"] == 69
     assert figures["t4_error_max_mm_method1"] < 0.5
+
+
+def test_a_pass_with_nothing_measured_gives_none_not_a_crash() -> None:
+    raw = {
+        "t2": {7: np.array([0.01, 0.02])},
+        "t3": {7: np.array([0.03])},
+        "cmm_errors": {7: np.zeros((2, 3))},
+        "all_errors": [0.1, 0.3],
+        "hole_errors": [0.1, 0.3],
+        "surface_errors": [],
+        "all_floor_errors": [],
+        "t2_floor": {},
+        "t3_floor": {},
+        "t3_truth": {},
+        "cmm_floor_errors": {},
+        "calibration_s": 3.0,
+    }
+    figures = pt.figures_of("method1", raw)
+    assert figures["all_error_max_mm_method1"] == 0.3
+    assert figures["surface_error_max_mm_method1"] is None
+    assert figures["floor_error_median_mm_method1"] is None
+    assert figures["floor_t4_error_max_mm_method1"] is None
