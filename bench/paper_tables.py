@@ -43,17 +43,17 @@ A method that is not in METHODS, or whose calibration fails, gets null figures a
 from __future__ import annotations
 
 import asyncio
-import json
 import logging
 import re
 import tempfile
 import time
+import warnings
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from bench.common import machine, parser
+from bench.common import parser, report
 from bench.harness import ROOT, BenchStation, feature_errors
 from drivers.errors import DeviceError
 from sim_devices.cell import vin
@@ -444,7 +444,19 @@ def figures_of(suffix: str, raw: dict[str, Any] | None) -> dict[str, float | Non
         f"floor_{table}_error_max_mm_{suffix}": lambda r: max_abs(r["cmm_floor_errors"]),
         f"calibration_s_{suffix}": lambda r: r["calibration_s"],
     }
-    return {k: (None if raw is None else float(fn(raw))) for k, fn in keys.items()}
+    return {k: (None if raw is None else _figure(fn, raw)) for k, fn in keys.items()}
+
+
+def _figure(fn: Any, raw: dict[str, Any]) -> float | None:
+    """fn(raw) as a float; None (not measured) when its list is empty or it is NaN, e.g. a pass
+    whose features all failed on a loaded machine."""
+    try:
+        with np.errstate(all="ignore"), warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)  # np.median of an empty list
+            value = float(fn(raw))
+    except ValueError:  # max() of an empty sequence
+        return None
+    return None if np.isnan(value) else value
 
 
 def paper_figures() -> dict[str, float]:
@@ -585,15 +597,11 @@ def main() -> None:
         run(args.world, args.repeats, args.loads, budget, not args.budget_only)
     )
     print_tables(raws, args.repeats, args.loads)
-    width = max(len(k) for k in figures)
-    print("paper_tables (simulated station, real drivers)")
-    print("-" * (width + 16))
-    for key, value in figures.items():
-        print(f"{key:<{width}}  {NOT_AVAILABLE if value is None else f'{value:>12.4f}'}")
-    if args.json is not None:
-        args.json.parent.mkdir(parents=True, exist_ok=True)
-        payload = {
-            "figures": figures,
+    report(
+        "paper_tables (simulated station, real drivers)",
+        figures,
+        args.json,
+        {
             "not_run": {s: r for s, r in raws.items() if isinstance(r, str)},
             "tables": _jsonable({s: r for s, r in raws.items() if not isinstance(r, str)}),
             "settings": {
@@ -603,11 +611,8 @@ def main() -> None:
                 "world": str(args.world),
             },
             "wall_s": time.perf_counter() - t0,
-            "machine": machine(),
-            "date": time.strftime("%Y-%m-%d"),
-        }
-        args.json.write_text(json.dumps(payload, indent=2) + "\n")
-        print(f"wrote {args.json}")
+        },
+    )
 
 
 if __name__ == "__main__":

@@ -41,7 +41,6 @@ from station.geometry import (
     transform_vectors,
     translation,
 )
-from station.kinematics.robot_model import load_robot_model
 from station.vision.sensor import SensorModel, load_sensor_model
 
 Tool = Literal["sensor", "target"]
@@ -128,9 +127,9 @@ class World:
         self._arm_sys = _ArmField.draw(config.arm_systematics, self._stream("arm-systematic"))
         self.robots: dict[str, RobotState] = {}
         for rc in config.robots:
-            nominal = load_robot_model(base_dir / rc.model_file)
-            truth = TruthRobot.from_config(rc, nominal, config, self._stream(f"truth-{rc.name}"))
-            q0 = nominal.joints_from_controller(np.radians(rc.calibration_joints_deg))
+            build = config.robot_build
+            truth = TruthRobot.from_config(rc, build, config, self._stream(f"truth-{rc.name}"))
+            q0 = truth.joints_from_controller(np.radians(rc.calibration_joints_deg))
             self.robots[rc.name] = RobotState(
                 truth=truth,
                 config=rc,
@@ -275,8 +274,8 @@ class World:
         """
         r = self.robot(name)
         seen = self._rng(f"robot-{name}").normal(0, np.radians(r.config.encoder_sigma_deg), 6)
-        q_reported = r.truth.nominal.joints_from_controller(np.asarray(q_ctrl_cmd_rad, float))
-        return self.robot_at(name, r.truth.nominal.joints_to_controller(q_reported + seen))
+        q_reported = r.truth.joints_from_controller(np.asarray(q_ctrl_cmd_rad, float))
+        return self.robot_at(name, r.truth.joints_to_controller(q_reported + seen))
 
     def robot_at(self, name: str, q_ctrl_reported_rad: np.ndarray) -> np.ndarray:
         """The robot came to rest where its encoders read `q_ctrl_reported_rad` (ctrl, rad).
@@ -286,7 +285,7 @@ class World:
         the reported joints unchanged. The sim robot controller calls this on arrival.
         """
         r = self.robot(name)
-        q = r.truth.nominal.joints_from_controller(np.asarray(q_ctrl_reported_rad, float))
+        q = r.truth.joints_from_controller(np.asarray(q_ctrl_reported_rad, float))
         moved = q - r.q_reported_rad
         r.approach = np.where(np.abs(moved) > _FLANK_CHANGE_RAD, np.sign(moved), r.approach)
         self.advance_clock(self.config.clock.move_s)
@@ -295,7 +294,7 @@ class World:
         )
         r.q_reported_rad = q
         r.q_link_rad = q + hidden
-        return r.truth.nominal.joints_to_controller(q)
+        return r.truth.joints_to_controller(q)
 
     def H_w_f(self, name: str) -> np.ndarray:
         """True flange pose of robot `name` in W (after any `settle_base`)."""
@@ -314,7 +313,7 @@ class World:
         zone watch; the arm's bending and backlash, below a mm, left out)."""
         r = self.robot(name)
         q_ctrl = np.radians(np.atleast_2d(np.asarray(q_ctrl_deg, float)))
-        q = r.truth.nominal.joints_from_controller(q_ctrl)
+        q = r.truth.joints_from_controller(q_ctrl)
         return r.truth.flange_points_w_mm(q, self._arm_delta_c())
 
     def H_w_k(self, name: str) -> np.ndarray:

@@ -37,7 +37,7 @@ from sim_devices.operator import SimOperator
 from sim_devices.postures import make_calibration_programs, make_programs
 from sim_devices.world_config import load_world_config
 from station.assembly import Station
-from station.calibration.cell import CellData
+from station.calibration.cell import NEST_SHOTS, CellData
 from station.calibration.errors import CalibrationError
 from station.calibration.instruments import Instruments
 from station.calibration.method2_procedure import (
@@ -56,6 +56,7 @@ from station.config.calibration_postures import (
 from station.geometry import invert, pose_difference, transform_points
 from station.hmi.pictures import OUT as PICTURES
 from station.kinematics import fk_batch
+from station.kinematics.robot_model import load_robot_model
 from tests.hil.conftest import CONFIG, WORLD
 
 CP_FILE = CONFIG / "calibration_postures.toml"
@@ -87,7 +88,7 @@ async def score(
         H_true = world.H_w_s(ROBOT)
         p_true = transform_points(H_true, P_S)
         errors.append(float(np.linalg.norm(transform_points(source(posture, q), P_S) - p_true)))
-        nominal = truth.nominal
+        nominal = load_robot_model(CONFIG / "robots" / "up50n.toml")
         H_nom = truth.H_w_b @ fk_batch(nominal, nominal.joints_from_controller(q)[None])[0]
         model_only.append(float(np.linalg.norm(transform_points(H_nom @ H_f_s_true, P_S) - p_true)))
     return errors, model_only
@@ -147,7 +148,7 @@ async def _accuracy(sim_station, sensor_units):
         assert he_deg < 0.2
         assert all(e < m + 0.5 for e, m in zip(err2, model_only, strict=True)), (err2, model_only)
         w = rec2["workload"]
-        assert w["tracker"] == 6 + 20  # fiducials + two sweeps of 10
+        assert w["tracker"] == 6 * NEST_SHOTS + 20  # fiducials (averaged) + two sweeps of 10
         assert w["images"] >= 1
         assert all((PICTURES / f"{p.picture}.svg").is_file() for p in operator.prompts)
 

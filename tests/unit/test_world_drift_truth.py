@@ -38,11 +38,8 @@ def test_the_body_grows_with_the_cell_temperature_about_its_fixed_point(world):
 
 def test_each_robot_sees_its_reference_hole_at_posture_900(world):
     programs = load_programs(CONFIG / "sim" / "programs.toml")
-    for name, r in world.robots.items():
-        q = r.truth.nominal.joints_to_controller(
-            r.truth.nominal.joints_from_controller(np.radians(programs[name][900]))
-        )
-        world.robot_at(name, q)
+    for name in world.robots:
+        world.robot_at(name, np.radians(programs[name][900]))  # controller joints
         hole = world.reference_hole_in_view(name)
         assert hole is not None
         assert hole.robot == name
