@@ -131,7 +131,17 @@ def test_abort_mid_cycle(stack):
     assert stack.history("calibration") == []
 
 
-def test_killed_mid_cycle_loses_and_duplicates_no_committed_result(stack):
+@pytest.fixture
+def stack5(tmp_path):
+    """The plumbing station with five bodies (a cycle after the interrupted one)."""
+    s = Stack(tmp_path, time_scale=0.005, bodies=5, sensor_units=False)
+    s.start()
+    yield s
+    s.stop()
+
+
+def test_killed_mid_cycle_loses_and_duplicates_no_committed_result(stack5):
+    stack = stack5
     assert stack.query("calibrate", {"method": "posture", "robots": ["r1"]})["ok"]
     stack.wait_state("idle", 120)  # a calibrated robot makes the cycle take its time
     for _ in range(2):
@@ -146,9 +156,26 @@ def test_killed_mid_cycle_loses_and_duplicates_no_committed_result(stack):
     after = [r["result_id"] for _, r in stack.history("results")]
     assert len(after) == len(set(after))  # nothing twice
     assert before <= set(after)  # nothing lost
-    # the interrupted cycle left nothing behind, and the next cycle gets a new number
+    # the interrupted cycle left nothing behind
     assert len(after) == 2
-    assert stack.query("status")["state"] == "idle"
+    status = stack.query("status")
+    if status["state"] == "fault":
+        # the line PLC latched "station heartbeat lost while busy" while the daemon was down
+        # (its watchdog is 1 s; a restart faster than that sees no fault): the restarted
+        # daemon reports it and holds FAULT until the line clears it and an engineer resets
+        assert "heartbeat lost" in status["reason"], status
+        assert control(stack, {"device": "plc", "fault": "fault_code", "on": 0})["ok"]
+        assert stack.query("reset")["ok"]
+        status = stack.wait_state("idle", 60)
+    assert status["state"] == "idle", status
+    # the next cycle gets a new number, and its result is stored once
+    cycles = {r["cycle"] for _, r in stack.history("results")}
+    assert stack.query("measure")["ok"]
+    stack.wait_state("idle", 120)
+    results = [r for _, r in stack.history("results")]
+    assert len(results) == 3
+    (new,) = [r for r in results if r["cycle"] not in cycles]
+    assert new["cycle"] > max(cycles)
 
 
 def control(stack, request):

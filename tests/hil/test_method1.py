@@ -46,9 +46,11 @@ POSTURES = [1, 9, 17]
 
 
 def cell_data(station: Station, postures: list[int]) -> CellData:
-    """The station's cell with `postures` as ROBOT's only posed postures (a short run: no
-    drift-check posture either)."""
-    return dataclasses.replace(station.cell, postures={ROBOT: postures}, drift_postures={})
+    """The station's calibration cell (its active sensor calibrations) with `postures` as
+    ROBOT's only posed postures (a short run: no drift-check posture either)."""
+    return dataclasses.replace(
+        station.calibration_cell(), postures={ROBOT: postures}, drift_postures={}
+    )
 
 
 @pytest.mark.parametrize(
@@ -76,8 +78,7 @@ async def _method1_accuracy(sim_station, sensor_units):
             )
             station.calibrations.add("sensor", [ROBOT], sensor)
         proc = Procedure("test-m1", operator)
-        data = dataclasses.replace(station.calibration_cell(), postures={ROBOT: POSTURES})
-        record = await calibrate_method1(proc, ins, data, [ROBOT])
+        record = await calibrate_method1(proc, ins, cell_data(station, POSTURES), [ROBOT])
         p_s = np.array([0.0, 0.0, 200.0])  # the feature point: on the optical axis
         errors = []
         for posture in POSTURES:
