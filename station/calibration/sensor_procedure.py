@@ -36,6 +36,12 @@ LASER_EXPOSURE_US = 300.0  # stripe peak on white about 140 DN, no clipping
 CAPTURE_TIMEOUT_S = 60.0
 
 
+def mount_action(robot: str) -> dict[str, Any]:
+    """The prompt action of the method's first step: the sensor on `robot`'s rod and the board
+    on the bench beside it (picture `mount-<robot>-sensor-board_on_bench`)."""
+    return {"do": "mount", "robot": robot, "tool": "sensor", "with": "board_on_bench"}
+
+
 async def _capture(
     ins: Instruments, robot: str, step: str, lights: Lights, exposure_us: float, timeout_s: float
 ) -> Any:
@@ -144,7 +150,7 @@ async def calibrate_sensors(
         await proc.ask(
             f"{robot}.sensor.mount",
             f"Mount the sensor on {robot} and set the calibration board on the bench beside it",
-            {"do": "mount", "robot": robot, "tool": "sensor"},
+            mount_action(robot),
         )
     try:
         async with asyncio.TaskGroup() as tg:  # a failed robot cancels the others' captures

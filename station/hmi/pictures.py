@@ -8,7 +8,8 @@ prompt for this cell. Left: the cell from above (W frame, x to the right, y up, 
 fit): the body outline around the feature nominals, the fixture's fiducial nests, each robot
 beside the body at the middle of its features; what the step is about is drawn in orange.
 Right: the artefact of the step (the target's nests and spheres and the sphere plate from the
-certificates, the key interface, the rod with a tool). The committed files are these drawings
+certificates, the key interface, the rod with a tool, the sensor over the ChArUco board of the
+boards file). The committed files are these drawings
 for config/station.toml (tests/unit/test_hmi_pictures.py checks they are current); after
 changing the cell, run this again.
 """
@@ -26,8 +27,10 @@ import numpy as np
 
 from station.calibration.artefact_config import ArtefactConfig, load_artefacts
 from station.calibration.pictures import picture_name
+from station.calibration.sensor_procedure import mount_action
 from station.config import load_station_config
 from station.features import load_features
+from station.sensorcal.board import CharucoSection, load_board
 
 HERE = Path(__file__).resolve().parent
 OUT = HERE / "static" / "pictures"
@@ -49,6 +52,7 @@ class Cell:
     nests: list[tuple[float, float]]  # target nests, x, y in G
     spheres: list[tuple[float, float]]  # target spheres, x, y in G
     plate: list[tuple[float, float]]  # sphere plate centres, x, y in P
+    board: CharucoSection | None  # the sensor calibration's board (None: no boards_file)
 
 
 def load_cell(config_path: Path) -> Cell:
@@ -72,11 +76,13 @@ def load_cell(config_path: Path) -> Cell:
         nests=[(p[0], p[1]) for p in art.target.nests_g_mm],
         spheres=[(p[0], p[1]) for p in art.target.spheres_g_mm],
         plate=[(p[0], p[1]) for p in art.sphere_plate.centers_p_mm],
+        board=load_board(base / config.boards_file) if config.boards_file else None,
     )
 
 
 def actions(cell: Cell) -> Iterator[dict[str, Any]]:
-    """Every action a calibration procedure (method 1, 2, 2c) can prompt for in this cell."""
+    """Every action a calibration procedure (method 1, 2, 2c, sensor) can prompt for in this
+    cell (the sensor method's only where the cell has a board)."""
     for i in range(len(cell.fiducials)):
         yield {"do": "place_smr", "location": ["fiducial", str(i)]}
     for j in range(len(cell.nests)):
@@ -97,6 +103,8 @@ def actions(cell: Cell) -> Iterator[dict[str, Any]]:
         yield {"do": "target_on_stand", "robot": robot}
         for tool in TOOLS:
             yield {"do": "mount", "robot": robot, "tool": tool}
+        if cell.board is not None:
+            yield mount_action(robot)
 
 
 def _el(tag: str, text: str = "", **attrs: Any) -> str:
@@ -171,6 +179,14 @@ def _cell_view(cell: Cell, hot_fiducial: int | None, hot_robot: str | None, extr
                 out.append(_el("rect", x=sx, y=py - 8, width=34, height=16, fill="none",
                                stroke=HOT, stroke_width=2))  # fmt: skip
                 out.append(_el("text", "bench", x=sx + 40, y=py + 4, fill=HOT, font_size=11))
+            elif extra == "board":
+                out.append(_el("rect", x=sx, y=py - 8, width=34, height=16, fill="none",
+                               stroke=HOT, stroke_width=2))  # fmt: skip
+                for k in range(4):  # the board's squares on the bench
+                    out.append(_el("rect", x=sx + 5 + 6 * k, y=py - 3 - 3 * (k % 2), width=6,
+                                   height=6, fill=HOT))  # fmt: skip
+                out.append(_el("text", "board", x=sx + 17, y=py + (24 if y < 0 else -14),
+                               fill=HOT, font_size=11, text_anchor="middle"))  # fmt: skip
             elif extra == "stand":
                 out.append(_el("rect", x=px - 5, y=py + reach * 1.6 - 5, width=10, height=10,
                                fill=HOT))  # fmt: skip
@@ -257,6 +273,43 @@ def _rod(tool: str) -> str:
         out.append(_el("rect", x=tx, y=y - 40, width=12, height=80, fill=HOT))
     out.append(_el("path", d=f"M{tx - 4},{y - 50} l-14,0 m4,-4 l-4,4 l4,4", fill="none",
                    stroke=HOT, stroke_width=2))  # fmt: skip
+    return "".join(out)
+
+
+def _board(board: CharucoSection) -> str:
+    """The sensor on its rod above the ChArUco board on the bench (board from above: its
+    squares, OpenCV's layout with the top-left square black, a marker in each white square)."""
+    x, y = SPLIT + 30, 66
+    out = [_el("rect", x=x, y=y - 6, width=60, height=12, fill=FAINT)]
+    out.append(_el("rect", x=x + 60, y=y - 13, width=7, height=26, fill=INK))
+    out.append(_el("text", "rod", x=x, y=y + 24, fill=INK, font_size=11))
+    out.append(_el("rect", x=x + 67, y=y - 18, width=36, height=36, rx=4, fill=HOT))
+    out.append(_el("text", "sensor", x=x + 110, y=y + 4, fill=HOT, font_size=11))
+    bw, bh = board.size_mm
+    m = board.margin_mm
+    k = min((W - SPLIT - 60) / (bw + 2 * m), 110 / (bh + 2 * m))  # px per mm
+    x0 = SPLIT + (W - SPLIT - (bw + 2 * m) * k) / 2
+    y0 = H - 48 - (bh + 2 * m) * k
+    out.append(_el("polygon", points=f"{x + 85},{y + 18} {x0 + m * k},{y0} "
+                   f"{x0 + (bw + m) * k},{y0}", fill="#fde7d3"))  # fmt: skip
+    out.append(_el("rect", x=SPLIT + 15, y=H - 48, width=W - SPLIT - 30, height=8, fill=FAINT))
+    out.append(_el("rect", x=round(x0, 1), y=round(y0, 1), width=round((bw + 2 * m) * k, 1),
+                   height=round((bh + 2 * m) * k, 1), fill="white", stroke=HOT,
+                   stroke_width=2))  # fmt: skip
+    s, inset = board.square_mm * k, (board.square_mm - board.marker_mm) / 2 * k
+    for row in range(board.squares_y):
+        for col in range(board.squares_x):
+            sx, sy = x0 + (m * k) + col * s, y0 + (m * k) + row * s
+            if (row + col) % 2 == 0:
+                out.append(_el("rect", x=round(sx, 1), y=round(sy, 1), width=round(s, 1),
+                               height=round(s, 1), fill=INK))  # fmt: skip
+            else:
+                out.append(_el("rect", x=round(sx + inset, 1), y=round(sy + inset, 1),
+                               width=round(s - 2 * inset, 1), height=round(s - 2 * inset, 1),
+                               fill="#8a9099"))  # fmt: skip
+    label = f"board {board.squares_x} × {board.squares_y} × {board.square_mm:g} mm on the bench"
+    out.append(_el("text", label, x=SPLIT + (W - SPLIT) / 2, y=H - 26, fill=INK, font_size=10,
+                   text_anchor="middle"))  # fmt: skip
     return "".join(out)
 
 
@@ -349,6 +402,11 @@ def draw(action: dict[str, Any], cell: Cell) -> str:
     elif do == "target_on_stand":
         caption, extra = f"target on its stand before {robot}", "stand"
         panel = _target(cell, None, None, False)
+    elif do == "mount" and action.get("with") == "board_on_bench":
+        if cell.board is None:
+            raise ValueError(f"no board in this cell for the action {action!r}")
+        caption, extra = f"sensor on the rod of {robot}, board on its bench", "board"
+        panel = _board(cell.board)
     elif do == "mount":
         caption, panel = f"mount the {action['tool']} on the rod of {robot}", _rod(action["tool"])
     else:

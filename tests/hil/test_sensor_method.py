@@ -26,6 +26,7 @@ from sim_devices.operator import SimOperator
 from station.calibration.methods import run_calibration
 from station.calibration.procedure import Procedure, StepFailed
 from station.config.calibration_postures import PostureRange
+from station.hmi.pictures import OUT as PICTURES
 from station.sensorcal.record import SensorCalibrationRecord, to_sensor_model
 
 ROBOT = "r1"
@@ -42,8 +43,11 @@ async def _sensor_method(sim_station):
     async with sim_station([ROBOT]) as (cell, station):
         world = cell.world
         t0 = world.clock_s
-        proc = Procedure("test-sensor", SimOperator(cell))
+        operator = SimOperator(cell)
+        proc = Procedure("test-sensor", operator)
         record = await run_calibration("sensor", proc, station.instruments(), station.cell, [ROBOT])
+        assert [p.picture for p in operator.prompts] == [f"mount-{ROBOT}-sensor-board_on_bench"]
+        assert all((PICTURES / f"{p.picture}.svg").is_file() for p in operator.prompts)
         station_time_s = world.clock_s - t0
         rec = SensorCalibrationRecord.model_validate(record["robots"][ROBOT]["sensor"])
         got = to_sensor_model(rec, station.sensors[ROBOT])
@@ -102,10 +106,13 @@ async def _no_board(sim_station):
             update={"sensor_views": PostureRange(first=3001, count=8)}
         )
         cell_data = dataclasses.replace(station.cell, calibration_postures=postures)
-        proc = Procedure("test-sensor-board", SimOperator(cell), max_attempts=2)
+        operator = SimOperator(cell)
+        proc = Procedure("test-sensor-board", operator, max_attempts=2)
         with pytest.raises(StepFailed, match=r"failed 2 times.*view v00: board not found"):
             await run_calibration("sensor", proc, station.instruments(), cell_data, [ROBOT])
         rejected = [e for e in proc.events if e["kind"] == "rejected"]
         assert len(rejected) == 2
         assert "board not found" in rejected[0]["reason"]
+        assert operator.prompts  # the redos capture again without asking anything
+        assert all((PICTURES / f"{p.picture}.svg").is_file() for p in operator.prompts)
         assert station.calibrations.active_sensor(ROBOT) is None

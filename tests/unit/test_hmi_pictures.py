@@ -2,14 +2,23 @@
 
 from __future__ import annotations
 
+import asyncio
 import xml.etree.ElementTree as ET
+from types import SimpleNamespace
+from typing import Any
 
 import pytest
 
+from drivers.errors import DeviceError
 from station.api.models import PromptPublication
+from station.calibration.errors import CalibrationError
 from station.calibration.pictures import picture_name
-from station.calibration.procedure import Procedure
+from station.calibration.procedure import Procedure, Prompt
+from station.calibration.sensor_procedure import calibrate_sensors
+from station.config import load_station_config
+from station.config.calibration_postures import load_calibration_postures
 from station.hmi.pictures import OUT, ROOT_CONFIG, actions, draw, drawings, load_cell, main
+from station.sensorcal.board import load_board
 
 
 def test_the_name_is_the_action_without_its_point_count():
@@ -56,3 +65,54 @@ def test_each_drawing_names_its_step_and_marks_it(tmp_path):
     main(["--config", str(ROOT_CONFIG), "--out", str(tmp_path)])
     assert not (tmp_path / "gone.svg").exists()
     assert sorted(f.stem for f in tmp_path.glob("*.svg")) == sorted(names)
+
+
+class Hands:
+    """Acknowledges every prompt; keeps them."""
+
+    def __init__(self) -> None:
+        self.prompts: list[Prompt] = []
+
+    async def show(self, prompt: Prompt) -> None:
+        self.prompts.append(prompt)
+
+    async def wait_ack(self, prompt: Prompt, timeout_s: float) -> dict[str, Any]:
+        return {"by": "test"}
+
+
+class StuckMotion:
+    """A robot that refuses to move: the procedure ends after its prompts."""
+
+    async def move_to(self, posture: int, timeout_s: float) -> None:
+        raise DeviceError("motion", "not moving in this test")
+
+
+def test_every_prompt_of_a_sensor_run_names_a_shipped_drawing():
+    # The sensor method's prompts all come before the first move (docs/sensor-calibration.md);
+    # the run then fails and the daemon's restore asks for whatever it left off the rods.
+    config = load_station_config(ROOT_CONFIG)
+    robots = [r.name for r in config.robots]
+    cell = SimpleNamespace(
+        calibration_postures=load_calibration_postures(
+            ROOT_CONFIG.parent / config.calibration_postures_file
+        ),
+        board=load_board(ROOT_CONFIG.parent / config.boards_file),
+    )
+    hands = Hands()
+    proc = Procedure("sensor-prompts", hands)  # type: ignore[arg-type]
+    ins = SimpleNamespace(motion={r: StuckMotion() for r in robots}, counts={"moves": 0})
+
+    async def run() -> None:
+        with pytest.raises(CalibrationError, match="not moving"):
+            await calibrate_sensors(proc, ins, cell, robots)  # type: ignore[arg-type]
+        await proc.restore("test")
+
+    asyncio.run(asyncio.wait_for(run(), 30))
+    names = [p.picture for p in hands.prompts]
+    assert names == [f"mount-{r}-sensor-board_on_bench" for r in robots]
+    missing = [n for n in names if not (OUT / f"{n}.svg").is_file()]
+    assert not missing, f"no drawing for {missing}: run python -m station.hmi.pictures"
+    svg = (OUT / "mount-r2-sensor-board_on_bench.svg").read_text()
+    assert "board on its bench" in svg
+    assert ">r2<" in svg
+    assert svg.count('fill="#8a9099"') == 60  # a marker in each white square of the 12 × 10
