@@ -96,6 +96,8 @@ class StationLink:
             "devices": {},
             "devices_t": None,
             "calibrations": {},
+            "sensor_calibrations": {},
+            "warnings": [],
             "drift": {},
             "alarms": [],
             "link": "connecting",
@@ -183,6 +185,7 @@ class StationLink:
             p["result"], p["plan"] = data, _plan(data)
         elif kind == "calibration" and "robot" in data:
             p["calibrations"][data["robot"]] = data.get("calibration")
+            p["sensor_calibrations"][data["robot"]] = data.get("sensor_calibration")
         elif kind == "alarm":
             p["alarms"].append({"key": sfx, **data})
             del p["alarms"][:-MAX_ALARMS]
@@ -211,8 +214,10 @@ class StationLink:
             for name, h in (status.get("devices") or {}).items()
         }
         calibrations = status.get("calibrations") or {}
+        sensor = status.get("sensor_calibrations") or {}
+        warnings = status.get("warnings") or []
         drift = status.get("drift") or {}
-        events = []
+        events: list[tuple[str, Any]] = []
         with self._lock:
             p = self.picture
             p["devices_t"] = status.get("devices_t")
@@ -222,6 +227,12 @@ class StationLink:
             if calibrations != p["calibrations"]:
                 p["calibrations"] = calibrations
                 events.append(("calibrations", calibrations))
+            if sensor != p["sensor_calibrations"]:
+                p["sensor_calibrations"] = sensor
+                events.append(("sensor_calibrations", sensor))
+            if warnings != p["warnings"]:
+                p["warnings"] = warnings
+                events.append(("warnings", warnings))
             if drift != p["drift"]:
                 p["drift"] = drift
                 events.append(("drift", drift))

@@ -81,6 +81,9 @@ def test_engineer_calibrates_r1_acknowledging_every_prompt_then_measures(station
     assert drift is not None, status["drift"]
     assert drift["kind"] == "reference", drift
     expect(page.locator('#calibrations td[data-drift="r1"]')).to_have_text("ref")
+    # no sensor calibration in this stack (sensor units off): r1 measures with the nominal file
+    assert status["sensor_calibrations"]["r1"] is None, status["sensor_calibrations"]
+    expect(page.locator('#calibrations td[data-sensor="r1"]')).to_have_text("nominal")
     assert acked, "no prompt expected an acknowledgement"
     assert acked == sorted(set(acked))
     # every prompt (acknowledged or answered by the arm) names a picture this HMI ships

@@ -314,16 +314,37 @@ function renderDevices() {
   }));
 }
 
-function driftCell(robot) {
-  // the robot's last drift check on its reference artefact (status.drift, docs/quality.md)
-  const d = (picture.drift || {})[robot];
-  if (!d) return el("td", { "data-drift": robot, title: "no drift check since start" }, "–");
+function driftCell(robot, c) {
+  // the robot's last drift check on its reference artefact (status.drift, docs/quality.md);
+  // a robot without a reference artefact has no key in status.drift, one not yet checked null
+  const all = picture.drift || {};
+  const attrs = { "data-drift": robot };
+  if (!(robot in all)) return el("td", { ...attrs, title: "no reference artefact" }, "–");
+  const d = all[robot];
+  if (!d) return el("td", { ...attrs, title: "no drift check yet" }, "–");
+  const active = c ? `${c.method}#${c.id}` : "none";
+  if (d.calibration !== active) {  // checked with an earlier calibration: not this one's drift
+    return el("td", { ...attrs, class: "drift-warn",
+      title: `last check (${age(d.t)} ago) with ${d.calibration}: a reference for ${active} is due` },
+    "due");
+  }
   const text = d.kind === "reference" ? "ref" : `${d.drift_mm.toFixed(3)} mm`;
   const title = `${d.kind} ${age(d.t)} ago (${d.trigger}): drift ${d.drift_mm.toFixed(3)}` +
     ` ± ${d.u_mm.toFixed(3)} mm, threshold ${d.threshold_mm.toFixed(3)} mm` +
     (d.ok ? "" : " — recalibrate");
-  return el("td", { "data-drift": robot, class: d.ok ? (d.beyond ? "drift-warn" : "") :
-    "drift-bad", title }, d.ok ? text : `${text} recal.`);
+  return el("td", { ...attrs, class: d.ok ? (d.beyond ? "drift-warn" : "") : "drift-bad", title },
+    d.ok ? text : `${text} recal.`);
+}
+
+function sensorCell(robot) {
+  // the robot's active sensor calibration (status.sensor_calibrations): id and age
+  const s = (picture.sensor_calibrations || {})[robot];
+  if (!s) {
+    return el("td", { "data-sensor": robot, class: "muted",
+      title: "no sensor calibration: the nominal sensor file" }, "nominal");
+  }
+  return el("td", { "data-sensor": robot, title: `sensor calibration ${s.id}, ${s.created_utc}` },
+    `${s.id} · ${age(s.created_utc)}`);
 }
 
 function renderCalibrations() {
@@ -333,8 +354,10 @@ function renderCalibrations() {
     const c = picture.calibrations[r];
     return el("tr", { class: c ? "good" : "bad", "data-robot": r }, el("td", {}, r),
       el("td", {}, c ? String(c.id) : "none"), el("td", {}, c ? c.method : "–"),
-      el("td", {}, c ? age(c.created_utc) : "–"), driftCell(r));
+      el("td", {}, c ? age(c.created_utc) : "–"), driftCell(r, c), sensorCell(r));
   }));
+  $("calibration-warnings").replaceChildren(...(picture.warnings || []).map((w) =>
+    el("li", { class: "warn" }, w)));
   const sel = $("act-robot");
   if (sel && sel.options.length !== robots.length) {
     sel.replaceChildren(...robots.map((r) => el("option", { value: r }, r)));
@@ -405,8 +428,16 @@ function onEvent(type, ev) {
     picture.plan = {};
     for (const f of d.features) (picture.plan[f.robot] ||= []).push(f.name);
     renderResult();
+    renderCycle();  // the per-robot totals are known now
   } else if (type === "calibration") {
     picture.calibrations[d.robot] = d.calibration;
+    (picture.sensor_calibrations ||= {})[d.robot] = d.sensor_calibration || null;
+    renderCalibrations();
+  } else if (type === "sensor_calibrations") {
+    picture.sensor_calibrations = d;
+    renderCalibrations();
+  } else if (type === "warnings") {
+    picture.warnings = d;
     renderCalibrations();
   } else if (type === "calibrations") {
     picture.calibrations = d;
