@@ -357,7 +357,7 @@ function renderCalibrations() {
       el("td", {}, c ? age(c.created_utc) : "–"), driftCell(r, c), sensorCell(r));
   }));
   $("calibration-warnings").replaceChildren(...(picture.warnings || []).map((w) =>
-    el("li", { class: "warn" }, w)));
+    el("li", { class: "warn", title: w }, w)));
   const sel = $("act-robot");
   if (sel && sel.options.length !== robots.length) {
     sel.replaceChildren(...robots.map((r) => el("option", { value: r }, r)));
