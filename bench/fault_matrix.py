@@ -2,12 +2,13 @@
 
 Faults (`sim/<id>/control`): tracker beam_broken, not_stable, not_warmed_up, meteo_invalid,
 busy, silent, corrupt_checksum, repeat_count, garbage, unplugged; arm silent, corrupt_checksum,
-lose_points, garbage, unplugged; camera (r1) fail, silent, corrupt_crc, drop_connection;
-robot r1 can_silent, can_stale, can_bus_off, drive_fault, modbus_silent, modbus_drop, alarm,
-offline; PLC fault_code, modbus_drop.
+lose_points, garbage, unplugged; camera (r1) fail, silent, corrupt_crc, drop_connection,
+bad_header (magic, version, length); robot r1 can_silent, can_stale, can_bus_off, drive_fault,
+modbus_silent, modbus_drop, modbus_exception (code 4), frozen (controller cycle), alarm,
+offline; PLC fault_code, modbus_drop, modbus_silent, modbus_exception (code 6).
 
 `python -m bench.fault_matrix [--hold 2] [--only tracker,plc] [--faults a,b] [--phases p,q]
-[--json PATH]`
+[--json PATH]`; a `--faults` name may be qualified with its device (`plc.modbus_silent`).
 
 A Stack (router, station-sim, stationd, `station/tools/launch.py`); r1 is calibrated first
 (method 1, `posture`), so that a cycle measures r1's 17 features (the other robots are
@@ -68,16 +69,24 @@ FAULTS: list[tuple[str, str, Any, Any, tuple[str, ...]]] = [
         ("camera.r1", f, True, False, ("camera_r1",))
         for f in ("fail", "silent", "corrupt_crc", "drop_connection")
     ],
+    *[
+        ("camera.r1", "bad_header", v, False, ("camera_r1",))
+        for v in ("magic", "version", "length")
+    ],
     ("robot.r1", "can_silent", True, False, ("joints_r1",)),
     ("robot.r1", "can_stale", True, False, ("joints_r1",)),
     ("robot.r1", "can_bus_off", True, False, ("joints_r1",)),
     ("robot.r1", "drive_fault", 3, None, ("joints_r1", "motion_r1")),
     ("robot.r1", "modbus_silent", True, False, ("motion_r1",)),
     ("robot.r1", "modbus_drop", True, None, ("motion_r1",)),
+    ("robot.r1", "modbus_exception", 4, 0, ("motion_r1",)),
+    ("robot.r1", "frozen", True, False, ("motion_r1",)),
     ("robot.r1", "alarm", 17, None, ("motion_r1",)),
     ("robot.r1", "offline", True, False, ("motion_r1", "camera_r1")),
     ("plc", "fault_code", 30, 0, ("line_plc",)),
     ("plc", "modbus_drop", True, None, ("line_plc",)),
+    ("plc", "modbus_silent", True, False, ("line_plc",)),
+    ("plc", "modbus_exception", 6, 0, ("line_plc",)),
 ]
 PHASES = ("idle", "mid-cycle", "mid-calibration")
 
@@ -204,7 +213,7 @@ class Matrix:
         end = self.ended() if phase != "idle" else self.status()
         out: dict[str, Any] = {
             "device": device,
-            "fault": fault,
+            "fault": f"{fault}={on}" if isinstance(on, str) else fault,
             "phase": phase,
             "detected_s": detected,
             "detected_by": how,
@@ -241,7 +250,10 @@ class Matrix:
             base = self.check_cycle()
             self.baseline_dev_mm = base.get("r1_max_dev_mm") or 0.0
             for device, fault, on, off, names in FAULTS:
-                if (only and device.split(".")[0] not in only) or (faults and fault not in faults):
+                named = (
+                    faults is None or fault in faults or f"{device.split('.')[0]}.{fault}" in faults
+                )
+                if (only and device.split(".")[0] not in only) or not named:
                     continue
                 for phase in [p for p in PHASES if not phases or p in phases]:
                     try:

@@ -6,6 +6,9 @@ deprecation warning and are converted to a SimDevice by the server anyway (and
 `server.context` reaches the registers). Register contents are owned by the device logic: its
 `action` coroutine runs on every request, refreshes the registers in place and may refuse a
 request with a Modbus exception code; registers marked read-only refuse client writes (02).
+Faults: `set_silent` (requests held unanswered), `drop_connections`, `set_exception` (every
+request refused with one exception code, as a controller whose Modbus gateway reports a
+failure or is busy).
 """
 
 from __future__ import annotations
@@ -13,6 +16,7 @@ from __future__ import annotations
 import asyncio
 import logging
 
+from pymodbus.constants import ExcCodes
 from pymodbus.server import ModbusTcpServer
 from pymodbus.simulator import SimAction, SimData, SimDevice
 
@@ -40,6 +44,7 @@ class ModbusSimServer:
         self._answering = asyncio.Event()
         self._answering.set()
         self._server: ModbusTcpServer | None = None
+        self._exception: ExcCodes | None = None
         self.requests = 0
 
     @property
@@ -77,6 +82,12 @@ class ModbusSimServer:
         else:
             self._answering.set()
 
+    def set_exception(self, code: int) -> None:
+        """Fault: answer every request with Modbus exception `code` (e.g. 4 SERVER DEVICE
+        FAILURE, 6 SERVER DEVICE BUSY); 0 clears it. ValueError for a code Modbus does not
+        define."""
+        self._exception = ExcCodes(code) if code else None
+
     async def _action(
         self,
         function_code: int,
@@ -88,6 +99,8 @@ class ModbusSimServer:
     ):
         await self._answering.wait()
         self.requests += 1
+        if self._exception is not None:
+            return self._exception
         return await self._user_action(
             function_code, start_address, address, count, registers, set_values
         )

@@ -7,7 +7,8 @@ the frame: they are passed to `render(exposure_us, lights=SimLights(...))` when 
 a `lights` keyword; a renderer without it renders both lights on, so a version 2 request for
 anything else is answered CAMERA_FAULT (the camera cannot switch them) rather than a wrong image.
 Faults: `fail` (status CAMERA_FAULT), `silent` (no answer), `corrupt_crc`, `drop_connection`
-(close the connection on the next request).
+(close the connection on the next request), `bad_header` ("magic": frames start with `SCFX`,
+"version": version 9, "length": payload_len one more than width x height; "" is off).
 """
 
 from __future__ import annotations
@@ -69,6 +70,7 @@ class SimCameraFaults:
     silent: bool = False
     corrupt_crc: bool = False
     drop_connection: bool = False
+    bad_header: str = ""  # "", "magic", "version" or "length"
 
 
 @dataclass
@@ -198,9 +200,11 @@ class SimCamera:
         payload = image.tobytes()
         crc = zlib.crc32(payload) ^ (0xFFFF if self.faults.corrupt_crc else 0)
         height, width = image.shape
+        bad = self.faults.bad_header
         header = _RESPONSE.pack(
-            b"SCFR", version, STATUS_OK, request_id, self.sequence, time.time_ns(),
-            self.exposure_us, width, height, 1, 8, len(payload), crc,
+            b"SCFX" if bad == "magic" else b"SCFR", 9 if bad == "version" else version,
+            STATUS_OK, request_id, self.sequence, time.time_ns(), self.exposure_us, width,
+            height, 1, 8, len(payload) + (bad == "length"), crc,
         )  # fmt: skip
         if version == 2:
             header += _LIGHTS.pack(lights, 0)

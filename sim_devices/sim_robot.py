@@ -319,8 +319,9 @@ class SimRobotController:
 
     # ---------------------------------------------------------------- faults
     def set_cycle_frozen(self, frozen: bool) -> None:
-        """Fault: the controller cycle stops (its heartbeat freezes, moves do not progress);
-        Modbus keeps answering with the frozen values."""
+        """Fault: the controller cycle stops (its heartbeat freezes, a move never finishes);
+        Modbus keeps answering with the status registers as they were, and a command written
+        meanwhile is not taken (the station heartbeat is still seen)."""
         self.cycle_frozen = frozen
 
     def set_can_silent(self, silent: bool) -> None:
@@ -378,6 +379,8 @@ class SimRobotController:
                 return ExcCodes.ILLEGAL_VALUE
             if address <= _COMMAND_ADDRESS + 3 < address + count:
                 self.logic.station_heartbeat(station_hb, now)
+            if self.cycle_frozen:
+                return None
             command_offset = _COMMAND_ADDRESS + 1 - address
             if 0 <= command_offset < count and command != _CMD_NONE:
                 faulted = set(self.logic.drive_faults)
@@ -385,6 +388,8 @@ class SimRobotController:
                 set_values[command_offset] = _CMD_NONE  # consumed
                 for axis in faulted - set(self.logic.drive_faults):  # reset: EMCY "no error"
                     self._emcy_pending.append((self.config.node_ids[axis - 1], 0, 0))
+        elif self.cycle_frozen:
+            return None
         else:
             self._emit(self.logic.update(now))
         base = _STATUS_ADDRESS - start_address

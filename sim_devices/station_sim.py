@@ -203,6 +203,10 @@ def apply_control(cell: SimCell, request: dict[str, Any]) -> dict[str, Any]:
             ctrl.set_can_silent(bool(on))
         elif fault == "drive_fault":  # axis `on` (1..6) faults (EMCY 0x2310: overcurrent)
             ctrl.inject_drive_fault(int(on), 0x2310)
+        elif fault == "frozen":  # controller cycle stops, Modbus answers frozen status
+            ctrl.set_cycle_frozen(bool(on))
+        elif fault == "modbus_exception":  # every request refused with code `on` (0: off)
+            ctrl.modbus.set_exception(int(on))
         else:
             raise KeyError(f"{device}.{fault}")
     elif kind == "plc":
@@ -210,12 +214,20 @@ def apply_control(cell: SimCell, request: dict[str, Any]) -> dict[str, Any]:
             cell.plc.inject_fault(int(on))
         elif fault == "modbus_drop":
             cell.plc.modbus.drop_connections()
+        elif fault == "modbus_silent":
+            cell.plc.modbus.set_silent(bool(on))
+        elif fault == "modbus_exception":
+            cell.plc.modbus.set_exception(int(on))
         else:
             raise KeyError(f"{device}.{fault}")
     else:
         faults = fault_target(cell, str(device))
         if not hasattr(faults, str(fault)):
             raise KeyError(f"{device}.{fault}")
+        if fault == "bad_header" and on not in ("magic", "version", "length", "", False):
+            raise KeyError(f"{device}.bad_header: {on!r} (magic, version, length or false)")
+        if fault == "bad_header":
+            on = on or ""
         if fault == "garbage":  # bytes: true sends GARBAGE, a string its latin-1 bytes
             on = GARBAGE if on is True else str(on or "").encode("latin-1")
             faults.garbage = on
