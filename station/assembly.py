@@ -148,6 +148,7 @@ class Station:
             cameras={r: d.camera for r, d in robots.items()},
             motion={r: d.motion for r, d in robots.items()},
             joints={r: d.joints for r, d in robots.items()},
+            outage_window_s=self.config.cycle.outage_ride_through_s,
         )
 
     async def calibrate(

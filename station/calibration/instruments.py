@@ -1,31 +1,44 @@
-"""The instruments a calibration procedure uses, behind the driver interfaces."""
+"""The instruments a calibration procedure uses, behind the driver interfaces.
+
+A tracker shot and an arm probe run ride out a short outage of their instrument as a cycle
+step does (`station.daemon.outage`): a lost link that comes back within
+`Instruments.outage_window_s` (`[cycle] outage_ride_through_s`) costs a delay and the step is
+run again; only a link not back within the window fails the attempt (a redo of the step).
+"""
 
 from __future__ import annotations
 
 import itertools
+from collections.abc import Awaitable, Callable
 from dataclasses import dataclass, field
+from typing import TypeVar
 
 import numpy as np
 
-from drivers.arm.interface import MeasuringArm
+from drivers.arm.interface import MeasuringArm, ProbePoint
 from drivers.camera.interface import Camera
 from drivers.can_joints.interface import JointReadout
+from drivers.device import Device
 from drivers.errors import DeviceError
 from drivers.robot_motion.interface import RobotMotion
 from drivers.tracker.interface import LaserTracker
 from station.calibration.artefacts import KeyFrame, ProbedSphere, key_frame, probed_sphere
 from station.calibration.errors import CalibrationError
 from station.calibration.procedure import Procedure
+from station.daemon.outage import Outage, through_outage
 from station.vision.sensor import SensorModel
 
 ARM_POINT_TIMEOUT_S = 600.0
 KEY_POINTS = {"face": 15, "pin": 10, "keyway_left": 12, "keyway_right": 12}
 SPHERE_POINTS = 12
+T = TypeVar("T")
 
 
 @dataclass
 class Instruments:
-    """Drivers by role; cameras, motion and joint readouts by robot name."""
+    """Drivers by role; cameras, motion and joint readouts by robot name. outage_window_s:
+    how long a tracker or arm step waits for its instrument's lost link to come back (s,
+    counted from the moment the outage was first met, over the whole run)."""
 
     tracker: LaserTracker
     arm: MeasuringArm
@@ -35,6 +48,16 @@ class Instruments:
     counts: dict[str, int] = field(
         default_factory=lambda: {"tracker": 0, "arm_points": 0, "images": 0, "moves": 0}
     )
+    outage_window_s: float = 0.0
+    _outages: dict[str, Outage] = field(default_factory=dict)
+
+    async def through_outage(
+        self, device: Device, what: str, step: Callable[[], Awaitable[T]]
+    ) -> T:
+        """`step` run again after a lost link of `device` that came back within the window
+        (`station.daemon.outage.through_outage`); Disconnected when it did not."""
+        outage = self._outages.setdefault(device.name, Outage([device], self.outage_window_s))
+        return await through_outage(outage, what, step)
 
 
 async def tracker_point(
@@ -48,7 +71,7 @@ async def tracker_point(
 async def tracker_shot(proc: Procedure, ins: Instruments, step: str) -> np.ndarray:
     """Measure the SMR where it is (T, mm), no prompt; an instrument error is CalibrationError."""
     try:
-        m = await ins.tracker.measure()
+        m = await ins.through_outage(ins.tracker, f"{step}: tracker", ins.tracker.measure)
     except DeviceError as exc:
         raise CalibrationError(f"{step}: tracker: {exc}") from None
     ins.counts["tracker"] += 1
@@ -77,11 +100,16 @@ async def probe_spheres(
 async def arm_points(
     proc: Procedure, ins: Instruments, step: str, text: str, artefact: list[str], n: int
 ) -> tuple[np.ndarray, float]:
-    """Prompt a probe run of n points on an artefact; returns probe centres (A) and radius."""
-    ins.arm.clear_points()
-    await proc.show(step, text, {"do": "probe", "artefact": artefact, "points": n}, "arm", n)
+    """Prompt a probe run of n points on an artefact; returns probe centres (A) and radius.
+    A run cut by a lost arm link that came back within the window is prompted again."""
+
+    async def run() -> list[ProbePoint]:
+        ins.arm.clear_points()
+        await proc.show(step, text, {"do": "probe", "artefact": artefact, "points": n}, "arm", n)
+        return await ins.arm.read_points(n, ARM_POINT_TIMEOUT_S)
+
     try:
-        points = await ins.arm.read_points(n, ARM_POINT_TIMEOUT_S)
+        points = await ins.through_outage(ins.arm, f"{step}: arm", run)
     except DeviceError as exc:
         raise CalibrationError(f"{step}: arm: {exc}") from None
     ins.counts["arm_points"] += len(points)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 import time
 
 import pytest
@@ -77,3 +78,35 @@ def test_a_robot_offline_for_3_s_mid_cycle_costs_a_delay_not_its_features(stack)
     assert stack.query("measure")["ok"]
     stack.wait_state("idle", DEADLINE_S)
     assert len(stack.history("results")) == 2
+
+
+@pytest.mark.parametrize("instrument", ["tracker", "arm"])
+def test_an_instrument_unplugged_for_3_s_mid_calibration_is_ridden_out(stack, instrument):
+    progress: list[dict] = []
+    sub = stack.session.declare_subscriber(
+        stack.keys.progress, lambda s: progress.append(json.loads(s.payload.to_string()))
+    )
+    assert stack.query("calibrate", {"method": "posture", "robots": ["r1"]})["ok"]
+
+    def events() -> list[dict]:
+        return [p["event"] for p in list(progress) if p.get("kind") == "calibration"]
+
+    def asked() -> bool:
+        return any(
+            e["kind"] == "prompt" and e["prompt"].get("instrument") == instrument for e in events()
+        )
+
+    wait_until(f"a prompt for the {instrument}", asked)
+    assert control(stack, {"device": instrument, "fault": "unplugged", "on": True})["ok"]
+    wait_until(
+        f"the daemon sees the {instrument} go",
+        lambda: not stack.query("status")["devices"][instrument]["connected"],
+    )
+    time.sleep(3.0)  # the outage itself (not a synchronisation)
+    assert stack.query("status")["state"] == "calibrating"
+    assert control(stack, {"device": instrument, "fault": "unplugged", "on": False})["ok"]
+    status = stack.wait_state("idle", DEADLINE_S)
+    sub.undeclare()
+    assert re.match(r"calibration \d+ stored", status["reason"]), status
+    rejected = [e for e in events() if e["kind"] == "rejected"]
+    assert not any(f": {instrument}: " in e.get("reason", "") for e in rejected), rejected
