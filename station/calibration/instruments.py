@@ -9,6 +9,7 @@ run again; only a link not back within the window fails the attempt (a redo of t
 from __future__ import annotations
 
 import itertools
+import logging
 from collections.abc import Awaitable, Callable
 from dataclasses import dataclass, field
 from typing import TypeVar
@@ -32,6 +33,7 @@ ARM_POINT_TIMEOUT_S = 600.0
 KEY_POINTS = {"face": 15, "pin": 10, "keyway_left": 12, "keyway_right": 12}
 SPHERE_POINTS = 12
 T = TypeVar("T")
+log = logging.getLogger(__name__)
 
 
 @dataclass
@@ -57,7 +59,15 @@ class Instruments:
         """`step` run again after a lost link of `device` that came back within the window
         (`station.daemon.outage.through_outage`); Disconnected when it did not."""
         outage = self._outages.setdefault(device.name, Outage([device], self.outage_window_s))
-        return await through_outage(outage, what, step)
+        waited_s = outage.waited_s
+        try:
+            return await through_outage(outage, what, step)
+        finally:
+            if outage.waited_s > waited_s:
+                log.warning(
+                    "%s: waited %.2f s for %s to reconnect", what, outage.waited_s - waited_s,
+                    device.name,
+                )  # fmt: skip
 
 
 async def tracker_point(
