@@ -1,7 +1,7 @@
 """The instruments a calibration procedure uses, behind the driver interfaces.
 
 A tracker shot and an arm probe run ride out a short outage of their instrument as a cycle
-step does (`station.daemon.outage`): a lost link that comes back within
+step does (`station.outage`): a lost link that comes back within
 `Instruments.outage_window_s` (`[cycle] outage_ride_through_s`) costs a delay and the step is
 run again; only a link not back within the window fails the attempt (a redo of the step).
 """
@@ -26,7 +26,7 @@ from drivers.tracker.interface import LaserTracker
 from station.calibration.artefacts import KeyFrame, ProbedSphere, key_frame, probed_sphere
 from station.calibration.errors import CalibrationError
 from station.calibration.procedure import Procedure
-from station.daemon.outage import Outage, through_outage
+from station.outage import Outage, through_outage
 from station.vision.sensor import SensorModel
 
 ARM_POINT_TIMEOUT_S = 600.0
@@ -57,7 +57,7 @@ class Instruments:
         self, device: Device, what: str, step: Callable[[], Awaitable[T]]
     ) -> T:
         """`step` run again after a lost link of `device` that came back within the window
-        (`station.daemon.outage.through_outage`); Disconnected when it did not."""
+        (`station.outage.through_outage`); Disconnected when it did not."""
         outage = self._outages.setdefault(device.name, Outage([device], self.outage_window_s))
         waited_s = outage.waited_s
         try:

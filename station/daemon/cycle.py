@@ -22,10 +22,10 @@ from station.assembly import RobotSetup
 from station.calibration.errors import CalibrationError
 from station.clock import utc_now
 from station.config import CycleSection
-from station.daemon.outage import Outage, through_outage
 from station.devices import StationDrivers
 from station.features import Feature, FeatureList
 from station.measurement import at_reference, measure_feature, not_measured, verdict
+from station.outage import Outage, through_outage
 from station.quality.thermal import Compensation, Temperatures
 
 if TYPE_CHECKING:

@@ -1,4 +1,4 @@
-"""Riding out a lost link (`station.daemon.outage`) and the bounded PLC release wait."""
+"""Riding out a lost link (`station.outage`) and the bounded PLC release wait."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ import pytest
 from drivers.errors import DeviceReportedError, DeviceTimeout, Disconnected
 from station.config import CycleSection
 from station.daemon.cycle import finish_body
-from station.daemon.outage import Outage, through_outage
+from station.outage import Outage, through_outage
 
 
 class Link:
