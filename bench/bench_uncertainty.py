@@ -27,6 +27,17 @@ stated. Keys per method m (method1, method2c):
 (sphere plate, keys, the arm's nests; shared by all postures of a robot) at every feature's
 point in S, keys `method1_H_g_s_error_rms_mm` (true error, 3D RMS over all features) and
 `method1_H_g_s_predicted_rms_mm` (√ of the mean trace of its stored covariance there).
+
+`--check-robot` checks method 1's robot term against the world (no calibration, no station):
+per feature, the world's robot at the feature's measuring posture (config/sim/programs.toml)
+is stopped `ROBOT_DRAWS` times with its joint noise (encoder-seen and hidden parts, both
+unseen by method 1, which ignores the joints read) and the feature's point (its nominal, fixed
+in S) followed in W; keys `method1_robot_true_rms_mm` (3D RMS over the features of the
+difference of two stops, calibration and measurement: √(2 · mean trace)),
+`method1_robot_hidden_rms_mm` (the same with the hidden part only),
+`method1_robot_predicted_rms_mm` (the budget's √(3 · 2 (RP / 3.62)²)) and
+`method1_robot_true_RP_mm` (the world's ISO 9283 RP at the feature points, one stop, as
+3.62 σ per axis: what the robot model file's `repeatability_mm` would have to say).
 """
 
 from __future__ import annotations
@@ -47,6 +58,7 @@ from station.quality.feature_uncertainty import ChainUncertainty
 from station.quality.uncertainty import coverage
 
 KEYS = {"posture": "method1", "kinematic_compensated": "method2c"}
+ROBOT_DRAWS = 200
 
 
 async def run_method(method: str, bodies: int, calibrations: int, world: Path) -> dict[str, float]:
@@ -156,6 +168,44 @@ async def check_sensor_on_target(world: Path) -> dict[str, float]:
         }
 
 
+def check_robot(world_file: Path) -> dict[str, float]:
+    """Method 1's robot term against the world's joint noise (module docstring)."""
+    from sim_devices.cell import load_programs
+    from sim_devices.world import World
+    from station.features import load_features
+    from station.kinematics.model_config import load_robot_config
+    from station.quality.feature_uncertainty import RP_PER_SIGMA
+
+    world = World.from_file(world_file)
+    programs = load_programs(world_file.parent / "programs.toml")
+    features = load_features(ROOT / "config/features.toml")
+    rp = load_robot_config(ROOT / "config/robots/up50n.toml").robot.repeatability_mm
+    rng = np.random.default_rng(17)
+    both, hidden = [], []
+    for name, r in world.robots.items():
+        sigma_all = np.radians(np.hypot(r.config.encoder_sigma_deg, r.config.hidden_sigma_deg))
+        sigma_hidden = np.radians(r.config.hidden_sigma_deg)
+        for f in features.for_robot(name):
+            q = r.truth.nominal.joints_from_controller(np.radians(programs[name][f.posture]))
+            r.q_link_rad = q
+            p_s = transform_points(invert(world.H_w_s(name)), f.nominal)
+            for sigma, out in ((sigma_all, both), (sigma_hidden, hidden)):
+                P = []
+                for _ in range(ROBOT_DRAWS):
+                    r.q_link_rad = q + rng.normal(0.0, sigma, len(q))
+                    P.append(transform_points(world.H_w_s(name), p_s))
+                out.append(float(np.trace(np.cov(np.array(P).T))))
+            r.q_link_rad = q
+    sigma_axis = (rp or 0.0) / RP_PER_SIGMA
+    return {
+        "method1_robot_true_rms_mm": float(np.sqrt(2 * np.mean(both))),
+        "method1_robot_hidden_rms_mm": float(np.sqrt(2 * np.mean(hidden))),
+        "method1_robot_predicted_rms_mm": float(np.sqrt(3 * 2 * sigma_axis**2)),
+        "method1_robot_true_RP_mm": float(RP_PER_SIGMA * np.sqrt(np.mean(both) / 3)),
+        "features": float(len(both)),
+    }
+
+
 async def run(bodies: int, calibrations: int, methods: list[str], world: Path) -> dict[str, float]:
     out: dict[str, float] = {"bodies": float(bodies), "calibrations": float(calibrations)}
     for method in methods:
@@ -173,6 +223,11 @@ def main() -> None:
         action="store_true",
         help="only: method 1's H_g_s against the truth (one calibration, no body)",
     )
+    p.add_argument(
+        "--check-robot",
+        action="store_true",
+        help="only: method 1's robot term against the world's joint noise (no station)",
+    )
     p.add_argument("--world", type=Path, default=ROOT / "config/sim/world.toml", help="world file")
     args = p.parse_args()
     methods = [m.strip() for m in args.methods.split(",") if m.strip()]
@@ -182,7 +237,9 @@ def main() -> None:
     logging.basicConfig(level=logging.WARNING)
     logging.getLogger("can.interfaces.socketcand").setLevel(logging.ERROR)
     logging.getLogger("drivers.base").setLevel(logging.ERROR)
-    if args.check_sensor_on_target:
+    if args.check_robot:
+        figures = check_robot(args.world)
+    elif args.check_sensor_on_target:
         figures = asyncio.run(check_sensor_on_target(args.world))
     else:
         figures = asyncio.run(run(args.bodies, args.calibrations, methods, args.world))

@@ -259,7 +259,14 @@ async def run(args: argparse.Namespace) -> int:
         ports = previous_ports(json.loads(endpoints.read_text()))
     except (OSError, ValueError):
         ports = {}
-    cell = SimCell(world_file, endpoints.parent / "sim-run", args.time_scale, bodies, ports=ports)
+    cell = SimCell(
+        world_file,
+        endpoints.parent / "sim-run",
+        args.time_scale,
+        bodies,
+        ports=ports,
+        plc_watchdog_s=args.plc_watchdog,
+    )
     await cell.start()
     for fault in world.faults:
         log.warning("fault from config: %s", apply_control(cell, fault.model_dump()))
@@ -347,6 +354,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         "--same-body",
         action="store_true",
         help="present the first body --bodies times (re-clamped each time: reproducibility)",
+    )
+    parser.add_argument(
+        "--plc-watchdog",
+        type=float,
+        default=1.0,
+        metavar="S",
+        help="the PLC faults a BUSY station whose heartbeat stops for S s (1.0; real time)",
     )
     parser.add_argument(
         "--no-ack",
