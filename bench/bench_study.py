@@ -18,14 +18,23 @@ idle again. Keys per kind k:
   (x, y, z of holes, the normal of surface points; σ ddof 1), `k_sigma_xyz_max_mm` the study's
   own largest σ of x, y, z (what the paper's tables state: 0.07 / 0.13 mm);
 - `k_cg_min` / `k_cg_median`, `k_cgk_min` / `k_cgk_median`, `k_pct_grr_max` /
-  `k_pct_grr_median` (type-1 study with each feature's tolerance, `station.quality.gauge`);
-- `k_characteristics` (measured in every run), `k_unmeasured`; `k_wall_s`.
-The study records themselves (without the runs) are in the JSON's `studies`.
+  `k_pct_grr_median` (type-1 study with each feature's tolerance, `station.quality.gauge`;
+  a key is left out where no characteristic has the figure: Cgk needs a reference value);
+- `k_characteristics` (measured in every run), `k_unmeasured`; `k_wall_s`;
+- `repeatability_RP_mm`: the ISO 9283 pose repeatability RP of the point scatter the
+  repeatability study saw at the holes, 3.62 · √(mean σ² over their x, y, z) (RP = l̄ + 3 s_l =
+  3.62 σ for an isotropic normal scatter, `station.quality.feature_uncertainty.RP_PER_SIGMA`):
+  robot, sensor noise and whatever drifts over the runs, so an upper bound of the robot's own
+  RP at the feature points (what `[robot] repeatability_mm` states for the U95).
+The study records themselves (without the runs) are in the JSON's `studies`, and each is
+written to PATH with the suffix `.repeatability.json` / `.reproducibility.json` as soon as
+its study ends.
 """
 
 from __future__ import annotations
 
 import json
+import math
 import re
 import statistics
 import subprocess
@@ -36,6 +45,7 @@ from pathlib import Path
 from typing import Any
 
 from bench.common import parser, report
+from station.quality.feature_uncertainty import RP_PER_SIGMA
 from station.tools.launch import Stack
 
 CALIBRATION_TIMEOUT_S = 3600.0  # a loaded machine
@@ -70,6 +80,18 @@ def study(stack: Stack, kind: str, runs: int) -> dict[str, Any]:
     return dict(json.loads(done.stdout))
 
 
+def rp_of_holes(record: dict[str, Any]) -> float:
+    """ISO 9283 RP (mm) of the scatter at the holes: 3.62 · √(mean σ² over x, y, z)."""
+    sigma = [
+        float(r["sigma_mm"])
+        for r in record["rows"]
+        if r["error"] is None and r["characteristic"].rsplit(".", 1)[-1] in ("X", "Y", "Z")
+    ]
+    if not sigma:
+        raise RuntimeError("no hole's x, y, z measured in every run")
+    return RP_PER_SIGMA * math.sqrt(statistics.fmean(s * s for s in sigma))
+
+
 def figures(kind: str, record: dict[str, Any], wall_s: float) -> dict[str, float]:
     rows = [r for r in record["rows"] if r["error"] is None]
     if not rows:
@@ -78,20 +100,21 @@ def figures(kind: str, record: dict[str, Any], wall_s: float) -> dict[str, float
     def vals(key: str) -> list[float]:
         return [float(r[key]) for r in rows if r[key] is not None]
 
-    sigma, cg, cgk, grr = vals("sigma_mm"), vals("cg"), vals("cgk"), vals("pct_grr")
-    return {
-        f"{kind}_sigma_max_mm": max(sigma),
-        f"{kind}_sigma_median_mm": statistics.median(sigma),
+    out = {
         f"{kind}_sigma_xyz_max_mm": float(record["max_sigma_mm"]),
-        f"{kind}_cg_min": min(cg),
-        f"{kind}_cg_median": statistics.median(cg),
-        f"{kind}_cgk_min": min(cgk),
-        f"{kind}_cgk_median": statistics.median(cgk),
-        f"{kind}_pct_grr_max": max(grr),
-        f"{kind}_pct_grr_median": statistics.median(grr),
+        f"{kind}_paper_sigma_mm": PAPER_SIGMA_MM[kind],
+    }
+    for key, name in (("sigma_mm", "sigma"), ("cg", "cg"), ("cgk", "cgk"), ("pct_grr", "pct_grr")):
+        v = vals(key)  # Cgk and %GRR are null where the study cannot state them
+        if v:
+            unit = "_mm" if key == "sigma_mm" else ""
+            worst = max(v) if key in ("sigma_mm", "pct_grr") else min(v)
+            edge = "max" if key in ("sigma_mm", "pct_grr") else "min"
+            out[f"{kind}_{name}_{edge}{unit}"] = worst
+            out[f"{kind}_{name}_median{unit}"] = statistics.median(v)
+    return out | {
         f"{kind}_characteristics": float(len(rows)),
         f"{kind}_unmeasured": float(len(record["rows"]) - len(rows)),
-        f"{kind}_paper_sigma_mm": PAPER_SIGMA_MM[kind],
         f"{kind}_wall_s": wall_s,
     }
 
@@ -130,7 +153,12 @@ def main() -> None:
             for kind in ("repeatability", "reproducibility"):
                 t0 = time.monotonic()
                 record = records[kind] = study(stack, kind, args.runs)
+                if args.json is not None:  # the record first: nothing lost if a figure fails
+                    args.json.parent.mkdir(parents=True, exist_ok=True)
+                    args.json.with_suffix(f".{kind}.json").write_text(json.dumps(record, indent=1))
                 out.update(figures(kind, record, time.monotonic() - t0))
+                if kind == "repeatability":
+                    out["repeatability_RP_mm"] = rp_of_holes(record)
                 print(f"{kind}: largest σ {record['max_sigma_mm']} mm", file=sys.stderr)
         finally:
             stack.stop()
