@@ -54,9 +54,11 @@ import numpy as np
 from bench.common import machine, report
 from bench.harness import ROOT, BenchStation, feature_errors
 from drivers.can_joints.interface import settled_joints
-from station.calibration.axxb import solve_axxb
+from station.calibration.axxb import HAND_EYE_METHODS, ROBOT_WORLD_METHODS, solve_axxb
+from station.calibration.axxb_board import board_pose, refine_handeye
 from station.calibration.method2 import Method2Calibration
 from station.calibration.methods import PoseSource, pose_source
+from station.calibration.sensor_procedure import CAPTURE_TIMEOUT_S, RING, RING_EXPOSURE_US
 from station.config.calibration_postures import PostureRange
 from station.geometry import (
     from_axis_angle,
@@ -66,6 +68,8 @@ from station.geometry import (
     transform_points,
 )
 from station.kinematics import IKError, fk_batch, ik
+from station.sensorcal.detect import BoardView, detect_board
+from station.vision.sensor import SensorModel
 
 SENSOR_SIGMA_MM = 0.01
 
@@ -139,24 +143,65 @@ def axxb_views(world, robot, model, cal: Method2Calibration, q0, H_s_g_view, n: 
     return np.array(Q), H_s_g
 
 
-async def axxb_figures(st, robot, cal: Method2Calibration, Q, H_s_g, H_f_s_true, prefix: str):
-    """Every OpenCV method on the views with `cal`'s model FK; the most self-consistent one
-    (no truth) as the hand-eye of `cal`, scored at the measuring postures."""
+async def board_views(
+    st: BenchStation, robot: str, n: int
+) -> tuple[np.ndarray, list[BoardView], SensorModel, int | None]:
+    """Through the drivers: at the first `n` taught sensor views (over the bench board) the
+    joints read over CAN and the board detected in the ring-light frame of the camera driver;
+    with the sensor model it was measured with (its active sensor calibration, id; else the
+    nominal file, None)."""
+    cp, board = st.station.calibration_postures, st.station.cell.board
+    if cp is None or cp.sensor_views is None:
+        raise RuntimeError("calibration_postures.sensor_views: no sensor views taught")
+    assert board is not None, "the station config names no boards_file"
+    sensor, sensor_id = st.station.active_sensor(robot)
+    d = st.drivers.robots[robot]
+    Q, views = [], []
+    for k, posture in enumerate(cp.sensor_views.numbers()[:n]):
+        await d.motion.move_to(posture, 60.0)
+        Q.append((await settled_joints(d.joints, time.time(), 5.0)).q_rad)
+        frame = await d.camera.capture(CAPTURE_TIMEOUT_S, exposure_us=RING_EXPOSURE_US, lights=RING)
+        views.append(detect_board(frame.image, board, f"v{k:02d}"))
+    return np.array(Q), views, sensor, sensor_id
+
+
+async def axxb_figures(
+    st, robot, cal: Method2Calibration, Q, H_s_x, H_f_s_true, prefix: str, board=None
+) -> dict[str, float]:
+    """Every OpenCV method on the views (H_s_x: target or board in S) with `cal`'s model FK;
+    the most self-consistent one (no truth) as the hand-eye of `cal`, scored at the measuring
+    postures. A prefix ending in "_identified" is the identified model (its flange F' is not
+    the physical one: no hand-eye error against the truth). `board` = (views, sensor): our own
+    reprojection refinement too, from that OpenCV solution."""
     model = cal.model
     H_b_f = fk_batch(model, model.joints_from_controller(Q))
-    solutions, selection = solve_axxb(list(H_b_f), H_s_g)
+    solutions, selection = solve_axxb(list(H_b_f), H_s_x)
+    identified = prefix.endswith("_identified")
+    base = prefix.removesuffix("_identified")
+    method = "method2c" if identified else "method2"
     out: dict[str, float] = {}
     for s in solutions:
-        if prefix == "axxb":
+        if not identified:
             e = pose_difference(s.H_f_s, H_f_s_true) if s.ok else (float("nan"), float("nan"))
-            out[f"axxb_{s.method}_error_mm"], out[f"axxb_{s.method}_error_deg"] = e
+            out[f"{base}_{s.method}_error_mm"], out[f"{base}_{s.method}_error_deg"] = e
     best = min((s for s in solutions if s.ok), key=lambda s: s.consistency_max_mm)
-    method = "method2" if prefix == "axxb" else "method2c"
     trial = dataclasses.replace(cal, H_f_s=best.H_f_s)
     errs = await posture_feature_errors(st, robot, lambda _p, q: trial.H_w_s(q))
-    out[f"axxb_{method}_feature_error_max_mm"] = float(errs.max())
+    out[f"{base}_{method}_feature_error_max_mm"] = float(errs.max())
     out[f"{prefix}_motions_rejected"] = selection.rejected_small + selection.rejected_near_180
     out[f"{prefix}_poses_kept"] = len(selection.kept)
+    if board is not None:
+        views, sensor = board
+        own = refine_handeye(H_b_f, views, sensor.camera_matrix, sensor.dist_coeffs, best.H_f_s)
+        if not identified:
+            out[f"{base}_own_error_mm"], out[f"{base}_own_error_deg"] = pose_difference(
+                own.H_f_s, H_f_s_true
+            )
+        out[f"{prefix}_own_reprojection_rms_px"] = own.rms_px
+        out[f"{prefix}_own_view_rms_max_px"] = own.view_rms_max_px
+        trial = dataclasses.replace(cal, H_f_s=own.H_f_s)
+        errs = await posture_feature_errors(st, robot, lambda _p, q: trial.H_w_s(q))
+        out[f"{base}_own_{method}_feature_error_max_mm"] = float(errs.max())
     return out
 
 
@@ -226,12 +271,40 @@ async def run(st: BenchStation, robot: str, args, k: int) -> dict[str, float]:
     world.put_target_on_bench()
     out |= await axxb_figures(st, robot, cal2, Q, H_s_g, H_f_s_true, "axxb")
     out |= await axxb_figures(st, robot, cal2c, Q, H_s_g, H_f_s_true, "axxb_identified")
+
+    # AX=XB through the drivers: the taught board views, board poses by PnP with the sensor's
+    # calibrated model, flange poses from the joints read (nominal model; identified model)
+    Qb, views, sensor, sensor_id = await board_views(st, robot, args.board_views)
+    out["axxb_board_views"] = len(views)
+    out["axxb_board_sensor_calibrated"] = float(sensor_id is not None)
+    H_s_board = [board_pose(v, sensor.camera_matrix, sensor.dist_coeffs) for v in views]
+    H_w_board = world.H_w_board(robot)
+    assert H_w_board is not None
+    H_s_board_true = invert(world.H_w_s(robot)) @ H_w_board  # at the last view (scoring only)
+    out["axxb_board_pose_error_last_view_mm"], out["axxb_board_pose_error_last_view_deg"] = (
+        pose_difference(H_s_board[-1], H_s_board_true)
+    )
+    board = (views, sensor)
+    out |= await axxb_figures(st, robot, cal2, Qb, H_s_board, H_f_s_true, "axxb_board", board)
+    out |= await axxb_figures(
+        st, robot, cal2c, Qb, H_s_board, H_f_s_true, "axxb_board_identified", board
+    )
     return out
 
 
 async def bench(args: argparse.Namespace) -> list[dict[str, float]]:
     async with BenchStation(time_scale=0.001, bodies=args.repeats, world=args.world) as st:
         return [await run(st, args.robot, args, k) for k in range(args.repeats)]
+
+
+def best_method(figures: dict[str, float], base: str) -> str:
+    """The OpenCV method with the lowest median hand-eye error of `base` (scored on the truth)."""
+    solved = [
+        m
+        for m in list(HAND_EYE_METHODS) + list(ROBOT_WORLD_METHODS)
+        if np.isfinite(figures.get(f"{base}_{m}_error_mm", float("nan")))
+    ]
+    return min(solved, key=lambda m: figures[f"{base}_{m}_error_mm"])
 
 
 def main() -> None:
@@ -243,7 +316,10 @@ def main() -> None:
         "--campaign-poses", type=int, default=100, help="first N of the taught campaign (≤ 100)"
     )
     p.add_argument("--placements", type=int, default=3, help="target-stand placements (2c)")
-    p.add_argument("--axxb-poses", type=int, default=12)
+    p.add_argument("--axxb-poses", type=int, default=12, help="truth-fed AX=XB views")
+    p.add_argument(
+        "--board-views", type=int, default=15, help="AX=XB board views (first N taught, ≤ 15)"
+    )
     p.add_argument(
         "--world", type=Path, default=ROOT / "config/sim/world.toml", help="world file (truth)"
     )
@@ -258,10 +334,10 @@ def main() -> None:
         figures[key] = statistics.median(finite) if finite else float("nan")
         if len(finite) < len(runs) and key.endswith("_error_mm"):
             figures[key[: -len("_error_mm")] + "_failed_runs"] = len(runs) - len(finite)
-    methods = [k[5:-9] for k in figures if k.startswith("axxb_") and k.endswith("_error_mm")]
-    solved = [m for m in methods if np.isfinite(figures[f"axxb_{m}_error_mm"])]
-    best = min(solved, key=lambda m: figures[f"axxb_{m}_error_mm"])
+    best = best_method(figures, "axxb")
     figures["handeye_cv2_best_error_mm"] = figures[f"axxb_{best}_error_mm"]
+    best_board = best_method(figures, "axxb_board")
+    figures["handeye_cv2_board_best_error_mm"] = figures[f"axxb_board_{best_board}_error_mm"]
     figures["method2c_feature_error_max_worst_run_mm"] = max(
         r["method2c_feature_error_max_mm"] for r in runs
     )
@@ -272,10 +348,12 @@ def main() -> None:
     )
     report(title, figures, None)
     print(f"handeye_cv2_best_method  {best}")
+    print(f"handeye_cv2_board_best_method  {best_board}")
     if args.json is not None:
         payload = {
             "figures": figures,
             "handeye_cv2_best_method": best,
+            "handeye_cv2_board_best_method": best_board,
             "robot": args.robot,
             "repeats": args.repeats,
             "options": {
