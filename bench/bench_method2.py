@@ -17,12 +17,21 @@ to score. Per repeat and robot:
    hand-eye against the identified flange from `--placements` target-stand placements at
    measuring postures (1 image + 4 tracker nest shots each);
 3. one body measured by the daemon's cycle with the 2c calibration (vision included);
-4. AX=XB, the one part NOT through the drivers (the robot programs hold no such views): the
-   target on its stand, the robot moved in the world to 12 views planned by IK on the method-2
-   calibration (sensor tilted 10-35° about the target, rolled ±60°), sensor sphere centres =
-   true centres in S + N(0, 0.01 mm), flange poses from the FK of the joints read; every OpenCV
-   method scored against the true hand-eye; the most self-consistent one (no truth) then serves
-   as the hand-eye of a method-2 (nominal model) and a method-2c (identified model) calibration.
+4. AX=XB truth-fed (keys `axxb_*`, not through the drivers: the robot programs hold no such
+   views of the target): the target on its stand, the robot moved in the world to 12 views
+   planned by IK on the method-2 calibration (sensor tilted 10-35° about the target, rolled
+   ±60°), sensor sphere centres = true centres in S + N(0, 0.01 mm), flange poses from the FK of
+   the joints read; every OpenCV method scored against the true hand-eye; the most
+   self-consistent one (no truth) then serves as the hand-eye of a method-2 (nominal model) and
+   a method-2c (identified model) calibration;
+5. AX=XB through the drivers (keys `axxb_board_*`): the robot moved by posture number to the
+   first `--board-views` taught sensor views over the calibration board on its bench (the views
+   of method sensor, which the harness ran first), joints read over CAN, a ring-light frame
+   through the camera driver, the ChArUco corners detected (station/sensorcal/detect.py) and the
+   board pose H_s_board by PnP with the sensor's active calibration
+   (station/calibration/axxb_board.py); flange poses from the FK of the joints read with the
+   nominal model (method 2's) and with the identified one (2c's); every OpenCV method and our
+   own reprojection refinement (from the most self-consistent OpenCV solution) scored as in 4.
 
 Feature error in W: at every programmed measuring posture of the robot (moved there through the
 driver, joints read over CAN), the feature's CAD point taken into S with the true sensor pose,
@@ -34,7 +43,8 @@ over repeats in one station (each repeat draws fresh instrument and robot noise;
 stays).
 
 Run: .venv/bin/python -m bench.bench_method2 [--robot r1] [--repeats 3] [--campaign-poses 100]
-     [--placements 3] [--axxb-poses 12] [--world config/sim/world.toml] [--json PATH]
+     [--placements 3] [--axxb-poses 12] [--board-views 15] [--world config/sim/world.toml]
+     [--json PATH]
 """
 
 from __future__ import annotations
@@ -145,24 +155,28 @@ def axxb_views(world, robot, model, cal: Method2Calibration, q0, H_s_g_view, n: 
 
 async def board_views(
     st: BenchStation, robot: str, n: int
-) -> tuple[np.ndarray, list[BoardView], SensorModel, int | None]:
+) -> tuple[np.ndarray, list[BoardView], SensorModel, int | None, list[np.ndarray]]:
     """Through the drivers: at the first `n` taught sensor views (over the bench board) the
     joints read over CAN and the board detected in the ring-light frame of the camera driver;
-    with the sensor model it was measured with (its active sensor calibration, id; else the
-    nominal file, None)."""
+    the sensor model it is measured with (its active sensor calibration, and its id; else the
+    nominal file, None); for scoring only, the true H_s_board of each view."""
     cp, board = st.station.calibration_postures, st.station.cell.board
     if cp is None or cp.sensor_views is None:
         raise RuntimeError("calibration_postures.sensor_views: no sensor views taught")
     assert board is not None, "the station config names no boards_file"
     sensor, sensor_id = st.station.active_sensor(robot)
-    d = st.drivers.robots[robot]
-    Q, views = [], []
+    d, world = st.drivers.robots[robot], st.cell.world
+    H_w_board = world.H_w_board(robot)
+    if H_w_board is None:
+        raise RuntimeError(f"the world has no calibration board beside {robot}")
+    Q, views, truth = [], [], []
     for k, posture in enumerate(cp.sensor_views.numbers()[:n]):
         await d.motion.move_to(posture, 60.0)
         Q.append((await settled_joints(d.joints, time.time(), 5.0)).q_rad)
         frame = await d.camera.capture(CAPTURE_TIMEOUT_S, exposure_us=RING_EXPOSURE_US, lights=RING)
         views.append(detect_board(frame.image, board, f"v{k:02d}"))
-    return np.array(Q), views, sensor, sensor_id
+        truth.append(invert(world.H_w_s(robot)) @ H_w_board)
+    return np.array(Q), views, sensor, sensor_id, truth
 
 
 async def axxb_figures(
@@ -274,16 +288,15 @@ async def run(st: BenchStation, robot: str, args, k: int) -> dict[str, float]:
 
     # AX=XB through the drivers: the taught board views, board poses by PnP with the sensor's
     # calibrated model, flange poses from the joints read (nominal model; identified model)
-    Qb, views, sensor, sensor_id = await board_views(st, robot, args.board_views)
+    t0 = time.perf_counter()
+    Qb, views, sensor, sensor_id, H_s_board_true = await board_views(st, robot, args.board_views)
+    out["axxb_board_capture_wall_s"] = time.perf_counter() - t0
     out["axxb_board_views"] = len(views)
     out["axxb_board_sensor_calibrated"] = float(sensor_id is not None)
     H_s_board = [board_pose(v, sensor.camera_matrix, sensor.dist_coeffs) for v in views]
-    H_w_board = world.H_w_board(robot)
-    assert H_w_board is not None
-    H_s_board_true = invert(world.H_w_s(robot)) @ H_w_board  # at the last view (scoring only)
-    out["axxb_board_pose_error_last_view_mm"], out["axxb_board_pose_error_last_view_deg"] = (
-        pose_difference(H_s_board[-1], H_s_board_true)
-    )
+    d = [pose_difference(H, T) for H, T in zip(H_s_board, H_s_board_true, strict=True)]
+    out["axxb_board_pose_error_max_mm"] = max(e[0] for e in d)
+    out["axxb_board_pose_error_max_deg"] = max(e[1] for e in d)
     board = (views, sensor)
     out |= await axxb_figures(st, robot, cal2, Qb, H_s_board, H_f_s_true, "axxb_board", board)
     out |= await axxb_figures(
