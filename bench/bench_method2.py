@@ -31,7 +31,9 @@ to score. Per repeat and robot:
    board pose H_s_board by PnP with the sensor's active calibration
    (station/calibration/axxb_board.py); flange poses from the FK of the joints read with the
    nominal model (method 2's) and with the identified one (2c's); every OpenCV method and our
-   own reprojection refinement (from the most self-consistent OpenCV solution) scored as in 4.
+   own reprojection refinement (from the most self-consistent OpenCV solution) scored as in 4;
+   and, for scoring only, the same board poses with the true flange poses
+   (`axxb_board_true_flange_*`: the error of the detected board poses alone).
 
 Feature error in W: at every programmed measuring posture of the robot (moved there through the
 driver, joints read over CAN), the feature's CAD point taken into S with the true sensor pose,
@@ -155,11 +157,11 @@ def axxb_views(world, robot, model, cal: Method2Calibration, q0, H_s_g_view, n: 
 
 async def board_views(
     st: BenchStation, robot: str, n: int
-) -> tuple[np.ndarray, list[BoardView], SensorModel, int | None, list[np.ndarray]]:
+) -> tuple[np.ndarray, list[BoardView], SensorModel, int | None, list[tuple[np.ndarray, ...]]]:
     """Through the drivers: at the first `n` taught sensor views (over the bench board) the
     joints read over CAN and the board detected in the ring-light frame of the camera driver;
     the sensor model it is measured with (its active sensor calibration, and its id; else the
-    nominal file, None); for scoring only, the true H_s_board of each view."""
+    nominal file, None); for scoring only, the true (H_s_board, H_w_f) of each view."""
     cp, board = st.station.calibration_postures, st.station.cell.board
     if cp is None or cp.sensor_views is None:
         raise RuntimeError("calibration_postures.sensor_views: no sensor views taught")
@@ -175,8 +177,26 @@ async def board_views(
         Q.append((await settled_joints(d.joints, time.time(), 5.0)).q_rad)
         frame = await d.camera.capture(CAPTURE_TIMEOUT_S, exposure_us=RING_EXPOSURE_US, lights=RING)
         views.append(detect_board(frame.image, board, f"v{k:02d}"))
-        truth.append(invert(world.H_w_s(robot)) @ H_w_board)
+        truth.append((invert(world.H_w_s(robot)) @ H_w_board, world.H_w_f(robot)))
     return np.array(Q), views, sensor, sensor_id, truth
+
+
+def true_flange_figures(H_w_f, H_s_board, H_f_s_true, board) -> dict[str, float]:
+    """The board views' AX=XB with the true flange poses (scoring only: the error of the
+    detected board poses alone, without the robot model's)."""
+    solutions, _ = solve_axxb(H_w_f, H_s_board)
+    out: dict[str, float] = {}
+    for s in solutions:
+        e = pose_difference(s.H_f_s, H_f_s_true) if s.ok else (float("nan"), float("nan"))
+        key = f"axxb_board_true_flange_{s.method}_error"
+        out[f"{key}_mm"], out[f"{key}_deg"] = e
+    best = min((s for s in solutions if s.ok), key=lambda s: s.consistency_max_mm)
+    views, sensor = board
+    own = refine_handeye(H_w_f, views, sensor.camera_matrix, sensor.dist_coeffs, best.H_f_s)
+    key = "axxb_board_true_flange_own"
+    out[f"{key}_error_mm"], out[f"{key}_error_deg"] = pose_difference(own.H_f_s, H_f_s_true)
+    out[f"{key}_reprojection_rms_px"] = own.rms_px
+    return out
 
 
 async def axxb_figures(
@@ -289,15 +309,16 @@ async def run(st: BenchStation, robot: str, args, k: int) -> dict[str, float]:
     # AX=XB through the drivers: the taught board views, board poses by PnP with the sensor's
     # calibrated model, flange poses from the joints read (nominal model; identified model)
     t0 = time.perf_counter()
-    Qb, views, sensor, sensor_id, H_s_board_true = await board_views(st, robot, args.board_views)
+    Qb, views, sensor, sensor_id, true_views = await board_views(st, robot, args.board_views)
     out["axxb_board_capture_wall_s"] = time.perf_counter() - t0
     out["axxb_board_views"] = len(views)
     out["axxb_board_sensor_calibrated"] = float(sensor_id is not None)
     H_s_board = [board_pose(v, sensor.camera_matrix, sensor.dist_coeffs) for v in views]
-    d = [pose_difference(H, T) for H, T in zip(H_s_board, H_s_board_true, strict=True)]
+    d = [pose_difference(H, T[0]) for H, T in zip(H_s_board, true_views, strict=True)]
     out["axxb_board_pose_error_max_mm"] = max(e[0] for e in d)
     out["axxb_board_pose_error_max_deg"] = max(e[1] for e in d)
     board = (views, sensor)
+    out |= true_flange_figures([T[1] for T in true_views], H_s_board, H_f_s_true, board)
     out |= await axxb_figures(st, robot, cal2, Qb, H_s_board, H_f_s_true, "axxb_board", board)
     out |= await axxb_figures(
         st, robot, cal2c, Qb, H_s_board, H_f_s_true, "axxb_board_identified", board
