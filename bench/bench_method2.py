@@ -33,7 +33,8 @@ to score. Per repeat and robot:
    nominal model (method 2's) and with the identified one (2c's); every OpenCV method and our
    own reprojection refinement (from the most self-consistent OpenCV solution) scored as in 4;
    and, for scoring only, the same board poses with the true flange poses
-   (`axxb_board_true_flange_*`: the error of the detected board poses alone).
+   (`axxb_board_true_flange_*`: the error of the detected board poses alone). In the first
+   `--board-repeats` repeats only (default 1: the board frames take the renderer seconds each).
 
 Feature error in W: at every programmed measuring posture of the robot (moved there through the
 driver, joints read over CAN), the feature's CAD point taken into S with the true sensor pose,
@@ -45,8 +46,8 @@ over repeats in one station (each repeat draws fresh instrument and robot noise;
 stays).
 
 Run: .venv/bin/python -m bench.bench_method2 [--robot r1] [--repeats 3] [--campaign-poses 100]
-     [--placements 3] [--axxb-poses 12] [--board-views 15] [--world config/sim/world.toml]
-     [--json PATH]
+     [--placements 3] [--axxb-poses 12] [--board-views 15] [--board-repeats 1]
+     [--world config/sim/world.toml] [--json PATH]
 """
 
 from __future__ import annotations
@@ -306,11 +307,20 @@ async def run(st: BenchStation, robot: str, args, k: int) -> dict[str, float]:
     out |= await axxb_figures(st, robot, cal2, Q, H_s_g, H_f_s_true, "axxb")
     out |= await axxb_figures(st, robot, cal2c, Q, H_s_g, H_f_s_true, "axxb_identified")
 
-    # AX=XB through the drivers: the taught board views, board poses by PnP with the sensor's
-    # calibrated model, flange poses from the joints read (nominal model; identified model)
+    if k < args.board_repeats:
+        out |= await board_figures(st, robot, args.board_views, cal2, cal2c, H_f_s_true)
+    return out
+
+
+async def board_figures(
+    st: BenchStation, robot: str, n: int, cal2, cal2c, H_f_s_true
+) -> dict[str, float]:
+    """AX=XB through the drivers: the first `n` taught board views, board poses by PnP with the
+    sensor's calibrated model, flange poses from the joints read (nominal model: `axxb_board_*`;
+    identified model: `axxb_board_identified_*`; the truth's: `axxb_board_true_flange_*`)."""
     t0 = time.perf_counter()
-    Qb, views, sensor, sensor_id, true_views = await board_views(st, robot, args.board_views)
-    out["axxb_board_capture_wall_s"] = time.perf_counter() - t0
+    Qb, views, sensor, sensor_id, true_views = await board_views(st, robot, n)
+    out = {"axxb_board_capture_wall_s": time.perf_counter() - t0}
     out["axxb_board_views"] = len(views)
     out["axxb_board_sensor_calibrated"] = float(sensor_id is not None)
     H_s_board = [board_pose(v, sensor.camera_matrix, sensor.dist_coeffs) for v in views]
@@ -355,6 +365,12 @@ def main() -> None:
         "--board-views", type=int, default=15, help="AX=XB board views (first N taught, ≤ 15)"
     )
     p.add_argument(
+        "--board-repeats",
+        type=int,
+        default=1,
+        help="repeats with the board-view AX=XB (the first N; about a minute each)",
+    )
+    p.add_argument(
         "--world", type=Path, default=ROOT / "config/sim/world.toml", help="world file (truth)"
     )
     args = p.parse_args()
@@ -363,11 +379,13 @@ def main() -> None:
     t0 = time.perf_counter()
     runs = asyncio.run(bench(args))
     figures = {}
-    for key in runs[0]:
-        finite = [r[key] for r in runs if np.isfinite(r[key])]
+    for key in dict.fromkeys(k for r in runs for k in r):  # board keys: first runs only
+        have = [r[key] for r in runs if key in r]
+        finite = [v for v in have if np.isfinite(v)]
         figures[key] = statistics.median(finite) if finite else float("nan")
-        if len(finite) < len(runs) and key.endswith("_error_mm"):
-            figures[key[: -len("_error_mm")] + "_failed_runs"] = len(runs) - len(finite)
+        if len(finite) < len(have) and key.endswith("_error_mm"):
+            figures[key[: -len("_error_mm")] + "_failed_runs"] = len(have) - len(finite)
+    figures["axxb_board_runs"] = min(args.board_repeats, args.repeats)
     best = best_method(figures, "axxb")
     figures["handeye_cv2_best_error_mm"] = figures[f"axxb_{best}_error_mm"]
     best_board = best_method(figures, "axxb_board")
