@@ -17,12 +17,24 @@ to score. Per repeat and robot:
    hand-eye against the identified flange from `--placements` target-stand placements at
    measuring postures (1 image + 4 tracker nest shots each);
 3. one body measured by the daemon's cycle with the 2c calibration (vision included);
-4. AX=XB, the one part NOT through the drivers (the robot programs hold no such views): the
-   target on its stand, the robot moved in the world to 12 views planned by IK on the method-2
-   calibration (sensor tilted 10-35° about the target, rolled ±60°), sensor sphere centres =
-   true centres in S + N(0, 0.01 mm), flange poses from the FK of the joints read; every OpenCV
-   method scored against the true hand-eye; the most self-consistent one (no truth) then serves
-   as the hand-eye of a method-2 (nominal model) and a method-2c (identified model) calibration.
+4. AX=XB truth-fed (keys `axxb_*`, not through the drivers: the robot programs hold no such
+   views of the target): the target on its stand, the robot moved in the world to 12 views
+   planned by IK on the method-2 calibration (sensor tilted 10-35° about the target, rolled
+   ±60°), sensor sphere centres = true centres in S + N(0, 0.01 mm), flange poses from the FK of
+   the joints read; every OpenCV method scored against the true hand-eye; the most
+   self-consistent one (no truth) then serves as the hand-eye of a method-2 (nominal model) and
+   a method-2c (identified model) calibration;
+5. AX=XB through the drivers (keys `axxb_board_*`): the robot moved by posture number to the
+   first `--board-views` taught sensor views over the calibration board on its bench (the views
+   of method sensor, which the harness ran first), joints read over CAN, a ring-light frame
+   through the camera driver, the ChArUco corners detected (station/sensorcal/detect.py) and the
+   board pose H_s_board by PnP with the sensor's active calibration
+   (station/calibration/axxb_board.py); flange poses from the FK of the joints read with the
+   nominal model (method 2's) and with the identified one (2c's); every OpenCV method and our
+   own reprojection refinement (from the most self-consistent OpenCV solution) scored as in 4;
+   and, for scoring only, the same board poses with the true flange poses
+   (`axxb_board_true_flange_*`: the error of the detected board poses alone). In the first
+   `--board-repeats` repeats only (default 1: the board frames take the renderer seconds each).
 
 Feature error in W: at every programmed measuring posture of the robot (moved there through the
 driver, joints read over CAN), the feature's CAD point taken into S with the true sensor pose,
@@ -34,7 +46,8 @@ over repeats in one station (each repeat draws fresh instrument and robot noise;
 stays).
 
 Run: .venv/bin/python -m bench.bench_method2 [--robot r1] [--repeats 3] [--campaign-poses 100]
-     [--placements 3] [--axxb-poses 12] [--world config/sim/world.toml] [--json PATH]
+     [--placements 3] [--axxb-poses 12] [--board-views 15] [--board-repeats 1]
+     [--world config/sim/world.toml] [--json PATH]
 """
 
 from __future__ import annotations
@@ -54,9 +67,11 @@ import numpy as np
 from bench.common import machine, report
 from bench.harness import ROOT, BenchStation, feature_errors
 from drivers.can_joints.interface import settled_joints
-from station.calibration.axxb import solve_axxb
+from station.calibration.axxb import HAND_EYE_METHODS, ROBOT_WORLD_METHODS, solve_axxb
+from station.calibration.axxb_board import board_pose, refine_handeye
 from station.calibration.method2 import Method2Calibration
 from station.calibration.methods import PoseSource, pose_source
+from station.calibration.sensor_procedure import CAPTURE_TIMEOUT_S, RING, RING_EXPOSURE_US
 from station.config.calibration_postures import PostureRange
 from station.geometry import (
     from_axis_angle,
@@ -66,6 +81,8 @@ from station.geometry import (
     transform_points,
 )
 from station.kinematics import IKError, fk_batch, ik
+from station.sensorcal.detect import BoardView, detect_board
+from station.vision.sensor import SensorModel
 
 SENSOR_SIGMA_MM = 0.01
 
@@ -139,24 +156,87 @@ def axxb_views(world, robot, model, cal: Method2Calibration, q0, H_s_g_view, n: 
     return np.array(Q), H_s_g
 
 
-async def axxb_figures(st, robot, cal: Method2Calibration, Q, H_s_g, H_f_s_true, prefix: str):
-    """Every OpenCV method on the views with `cal`'s model FK; the most self-consistent one
-    (no truth) as the hand-eye of `cal`, scored at the measuring postures."""
-    model = cal.model
-    H_b_f = fk_batch(model, model.joints_from_controller(Q))
-    solutions, selection = solve_axxb(list(H_b_f), H_s_g)
+async def board_views(
+    st: BenchStation, robot: str, n: int
+) -> tuple[np.ndarray, list[BoardView], SensorModel, int | None, list[tuple[np.ndarray, ...]]]:
+    """Through the drivers: at the first `n` taught sensor views (over the bench board) the
+    joints read over CAN and the board detected in the ring-light frame of the camera driver;
+    the sensor model it is measured with (its active sensor calibration, and its id; else the
+    nominal file, None); for scoring only, the true (H_s_board, H_w_f) of each view."""
+    cp, board = st.station.calibration_postures, st.station.cell.board
+    if cp is None or cp.sensor_views is None:
+        raise RuntimeError("calibration_postures.sensor_views: no sensor views taught")
+    assert board is not None, "the station config names no boards_file"
+    sensor, sensor_id = st.station.active_sensor(robot)
+    d, world = st.drivers.robots[robot], st.cell.world
+    H_w_board = world.H_w_board(robot)
+    if H_w_board is None:
+        raise RuntimeError(f"the world has no calibration board beside {robot}")
+    Q, views, truth = [], [], []
+    for k, posture in enumerate(cp.sensor_views.numbers()[:n]):
+        await d.motion.move_to(posture, 60.0)
+        Q.append((await settled_joints(d.joints, time.time(), 5.0)).q_rad)
+        frame = await d.camera.capture(CAPTURE_TIMEOUT_S, exposure_us=RING_EXPOSURE_US, lights=RING)
+        views.append(detect_board(frame.image, board, f"v{k:02d}"))
+        truth.append((invert(world.H_w_s(robot)) @ H_w_board, world.H_w_f(robot)))
+    return np.array(Q), views, sensor, sensor_id, truth
+
+
+def true_flange_figures(H_w_f, H_s_board, H_f_s_true, board) -> dict[str, float]:
+    """The board views' AX=XB with the true flange poses (scoring only: the error of the
+    detected board poses alone, without the robot model's)."""
+    solutions, _ = solve_axxb(H_w_f, H_s_board)
     out: dict[str, float] = {}
     for s in solutions:
-        if prefix == "axxb":
-            e = pose_difference(s.H_f_s, H_f_s_true) if s.ok else (float("nan"), float("nan"))
-            out[f"axxb_{s.method}_error_mm"], out[f"axxb_{s.method}_error_deg"] = e
+        e = pose_difference(s.H_f_s, H_f_s_true) if s.ok else (float("nan"), float("nan"))
+        key = f"axxb_board_true_flange_{s.method}_error"
+        out[f"{key}_mm"], out[f"{key}_deg"] = e
     best = min((s for s in solutions if s.ok), key=lambda s: s.consistency_max_mm)
-    method = "method2" if prefix == "axxb" else "method2c"
+    views, sensor = board
+    own = refine_handeye(H_w_f, views, sensor.camera_matrix, sensor.dist_coeffs, best.H_f_s)
+    key = "axxb_board_true_flange_own"
+    out[f"{key}_error_mm"], out[f"{key}_error_deg"] = pose_difference(own.H_f_s, H_f_s_true)
+    out[f"{key}_reprojection_rms_px"] = own.rms_px
+    return out
+
+
+async def axxb_figures(
+    st, robot, cal: Method2Calibration, Q, H_s_x, H_f_s_true, prefix: str, board=None
+) -> dict[str, float]:
+    """Every OpenCV method on the views (H_s_x: target or board in S) with `cal`'s model FK;
+    the most self-consistent one (no truth) as the hand-eye of `cal`, scored at the measuring
+    postures. A prefix ending in "_identified" is the identified model (its flange F' is not
+    the physical one: no hand-eye error against the truth). `board` = (views, sensor): our own
+    reprojection refinement too, from that OpenCV solution."""
+    model = cal.model
+    H_b_f = fk_batch(model, model.joints_from_controller(Q))
+    solutions, selection = solve_axxb(list(H_b_f), H_s_x)
+    identified = prefix.endswith("_identified")
+    base = prefix.removesuffix("_identified")
+    method = "method2c" if identified else "method2"
+    out: dict[str, float] = {}
+    for s in solutions:
+        if not identified:
+            e = pose_difference(s.H_f_s, H_f_s_true) if s.ok else (float("nan"), float("nan"))
+            out[f"{base}_{s.method}_error_mm"], out[f"{base}_{s.method}_error_deg"] = e
+    best = min((s for s in solutions if s.ok), key=lambda s: s.consistency_max_mm)
     trial = dataclasses.replace(cal, H_f_s=best.H_f_s)
     errs = await posture_feature_errors(st, robot, lambda _p, q: trial.H_w_s(q))
-    out[f"axxb_{method}_feature_error_max_mm"] = float(errs.max())
+    out[f"{base}_{method}_feature_error_max_mm"] = float(errs.max())
     out[f"{prefix}_motions_rejected"] = selection.rejected_small + selection.rejected_near_180
     out[f"{prefix}_poses_kept"] = len(selection.kept)
+    if board is not None:
+        views, sensor = board
+        own = refine_handeye(H_b_f, views, sensor.camera_matrix, sensor.dist_coeffs, best.H_f_s)
+        if not identified:
+            out[f"{base}_own_error_mm"], out[f"{base}_own_error_deg"] = pose_difference(
+                own.H_f_s, H_f_s_true
+            )
+        out[f"{prefix}_own_reprojection_rms_px"] = own.rms_px
+        out[f"{prefix}_own_view_rms_max_px"] = own.view_rms_max_px
+        trial = dataclasses.replace(cal, H_f_s=own.H_f_s)
+        errs = await posture_feature_errors(st, robot, lambda _p, q: trial.H_w_s(q))
+        out[f"{base}_own_{method}_feature_error_max_mm"] = float(errs.max())
     return out
 
 
@@ -226,12 +306,49 @@ async def run(st: BenchStation, robot: str, args, k: int) -> dict[str, float]:
     world.put_target_on_bench()
     out |= await axxb_figures(st, robot, cal2, Q, H_s_g, H_f_s_true, "axxb")
     out |= await axxb_figures(st, robot, cal2c, Q, H_s_g, H_f_s_true, "axxb_identified")
+
+    if k < args.board_repeats:
+        out |= await board_figures(st, robot, args.board_views, cal2, cal2c, H_f_s_true)
+    return out
+
+
+async def board_figures(
+    st: BenchStation, robot: str, n: int, cal2, cal2c, H_f_s_true
+) -> dict[str, float]:
+    """AX=XB through the drivers: the first `n` taught board views, board poses by PnP with the
+    sensor's calibrated model, flange poses from the joints read (nominal model: `axxb_board_*`;
+    identified model: `axxb_board_identified_*`; the truth's: `axxb_board_true_flange_*`)."""
+    t0 = time.perf_counter()
+    Qb, views, sensor, sensor_id, true_views = await board_views(st, robot, n)
+    out = {"axxb_board_capture_wall_s": time.perf_counter() - t0}
+    out["axxb_board_views"] = len(views)
+    out["axxb_board_sensor_calibrated"] = float(sensor_id is not None)
+    H_s_board = [board_pose(v, sensor.camera_matrix, sensor.dist_coeffs) for v in views]
+    d = [pose_difference(H, T[0]) for H, T in zip(H_s_board, true_views, strict=True)]
+    out["axxb_board_pose_error_max_mm"] = max(e[0] for e in d)
+    out["axxb_board_pose_error_max_deg"] = max(e[1] for e in d)
+    board = (views, sensor)
+    out |= true_flange_figures([T[1] for T in true_views], H_s_board, H_f_s_true, board)
+    out |= await axxb_figures(st, robot, cal2, Qb, H_s_board, H_f_s_true, "axxb_board", board)
+    out |= await axxb_figures(
+        st, robot, cal2c, Qb, H_s_board, H_f_s_true, "axxb_board_identified", board
+    )
     return out
 
 
 async def bench(args: argparse.Namespace) -> list[dict[str, float]]:
     async with BenchStation(time_scale=0.001, bodies=args.repeats, world=args.world) as st:
         return [await run(st, args.robot, args, k) for k in range(args.repeats)]
+
+
+def best_method(figures: dict[str, float], base: str) -> str:
+    """The OpenCV method with the lowest median hand-eye error of `base` (scored on the truth)."""
+    solved = [
+        m
+        for m in list(HAND_EYE_METHODS) + list(ROBOT_WORLD_METHODS)
+        if np.isfinite(figures.get(f"{base}_{m}_error_mm", float("nan")))
+    ]
+    return min(solved, key=lambda m: figures[f"{base}_{m}_error_mm"])
 
 
 def main() -> None:
@@ -243,7 +360,16 @@ def main() -> None:
         "--campaign-poses", type=int, default=100, help="first N of the taught campaign (≤ 100)"
     )
     p.add_argument("--placements", type=int, default=3, help="target-stand placements (2c)")
-    p.add_argument("--axxb-poses", type=int, default=12)
+    p.add_argument("--axxb-poses", type=int, default=12, help="truth-fed AX=XB views")
+    p.add_argument(
+        "--board-views", type=int, default=15, help="AX=XB board views (first N taught, ≤ 15)"
+    )
+    p.add_argument(
+        "--board-repeats",
+        type=int,
+        default=1,
+        help="repeats with the board-view AX=XB (the first N; about a minute each)",
+    )
     p.add_argument(
         "--world", type=Path, default=ROOT / "config/sim/world.toml", help="world file (truth)"
     )
@@ -253,15 +379,17 @@ def main() -> None:
     t0 = time.perf_counter()
     runs = asyncio.run(bench(args))
     figures = {}
-    for key in runs[0]:
-        finite = [r[key] for r in runs if np.isfinite(r[key])]
+    for key in dict.fromkeys(k for r in runs for k in r):  # board keys: first runs only
+        have = [r[key] for r in runs if key in r]
+        finite = [v for v in have if np.isfinite(v)]
         figures[key] = statistics.median(finite) if finite else float("nan")
-        if len(finite) < len(runs) and key.endswith("_error_mm"):
-            figures[key[: -len("_error_mm")] + "_failed_runs"] = len(runs) - len(finite)
-    methods = [k[5:-9] for k in figures if k.startswith("axxb_") and k.endswith("_error_mm")]
-    solved = [m for m in methods if np.isfinite(figures[f"axxb_{m}_error_mm"])]
-    best = min(solved, key=lambda m: figures[f"axxb_{m}_error_mm"])
+        if len(finite) < len(have) and key.endswith("_error_mm"):
+            figures[key[: -len("_error_mm")] + "_failed_runs"] = len(have) - len(finite)
+    figures["axxb_board_runs"] = min(args.board_repeats, args.repeats)
+    best = best_method(figures, "axxb")
     figures["handeye_cv2_best_error_mm"] = figures[f"axxb_{best}_error_mm"]
+    best_board = best_method(figures, "axxb_board")
+    figures["handeye_cv2_board_best_error_mm"] = figures[f"axxb_board_{best_board}_error_mm"]
     figures["method2c_feature_error_max_worst_run_mm"] = max(
         r["method2c_feature_error_max_mm"] for r in runs
     )
@@ -272,10 +400,12 @@ def main() -> None:
     )
     report(title, figures, None)
     print(f"handeye_cv2_best_method  {best}")
+    print(f"handeye_cv2_board_best_method  {best_board}")
     if args.json is not None:
         payload = {
             "figures": figures,
             "handeye_cv2_best_method": best,
+            "handeye_cv2_board_best_method": best_board,
             "robot": args.robot,
             "repeats": args.repeats,
             "options": {
