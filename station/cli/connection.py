@@ -15,7 +15,10 @@ import argparse
 import json
 import queue
 import re
+import sys
+import time
 import tomllib
+from collections.abc import Collection
 from pathlib import Path
 from typing import Any, cast
 
@@ -23,6 +26,7 @@ import zenoh
 
 from station.api.keys import StationKeys
 from station.api.models import SAFE_KEY_CHUNK as SAFE_KEY_CHUNK_PATTERN
+from station.api.models import State
 from station.zenoh_session import DEFAULT_ROUTER, CredentialsError, open_session
 
 DEFAULT_STATION = "sim1"
@@ -211,3 +215,43 @@ def _json(text: str, where: str) -> Any:
         return json.loads(text)
     except json.JSONDecodeError as exc:
         raise StationError(f"{where}: reply is not JSON ({exc})") from None
+
+
+def follow_run(
+    client: StationClient,
+    events: queue.Queue[tuple[str, Any]],
+    run_id: str,
+    timeout_s: float,
+    *,
+    running: Collection[str],
+    finished: str,
+    echo: bool = False,
+) -> str:
+    """The idle reason once the run `run_id` has ended, from the state publications on
+    `events`: started when a state of `running` names the run, done when idle with `finished`
+    in the reason (StationError if it ends otherwise or not within `timeout_s`). `echo` prints
+    each new reason of the run to stderr."""
+    deadline = time.monotonic() + timeout_s
+    started, last = False, ""
+    while (left := deadline - time.monotonic()) > 0:
+        try:
+            key, text = events.get(timeout=left)
+        except queue.Empty:
+            break
+        if client.keys.topic_of(key) != "state":
+            continue
+        msg = json.loads(text)
+        state, reason = msg.get("state"), msg.get("reason") or ""
+        if state in running and run_id in reason:
+            started = True
+            if echo and reason != last:
+                print(reason, file=sys.stderr)
+                last = reason
+        elif started and state in (State.IDLE, State.FAULT, State.STOPPING):
+            if state == State.IDLE and finished in reason:
+                return str(reason)
+            raise StationError(f"{run_id} ended in state {state}: {reason}")
+    raise StationError(
+        f"{run_id} not finished within {timeout_s:g} s (it goes on at the station; "
+        "`stationctl abort` stops it)"
+    )

@@ -7,12 +7,10 @@ from __future__ import annotations
 
 import argparse
 import json
-import queue
 import sys
-import time
 
 from station.api.models import State
-from station.cli.connection import StationClient, StationError, connection_parent
+from station.cli.connection import StationClient, connection_parent, follow_run
 from station.cli.options import guarded, key_chunk, positive_float
 from station.cli.render import drift_line
 
@@ -20,30 +18,6 @@ from station.cli.render import drift_line
 def robot_list(text: str) -> list[str]:
     """`r1,r3` -> ["r1", "r3"] (safe key chunks)."""
     return [key_chunk(part) for part in text.split(",")]
-
-
-def _follow(
-    client: StationClient, events: queue.Queue[tuple[str, str]], run_id: str, timeout_s: float
-) -> str:
-    """The idle reason once the drift run has ended (StationError if it ends otherwise)."""
-    deadline = time.monotonic() + timeout_s
-    started = False
-    while (left := deadline - time.monotonic()) > 0:
-        try:
-            key, text = events.get(timeout=left)
-        except queue.Empty:
-            break
-        if client.keys.topic_of(key) != "state":
-            continue
-        msg = json.loads(text)
-        state, reason = msg.get("state"), msg.get("reason") or ""
-        if state == State.MEASURING and run_id in reason:
-            started = True
-        elif started and state in (State.IDLE, State.FAULT, State.STOPPING):
-            if state == State.IDLE and "done" in reason:
-                return reason
-            raise StationError(f"{run_id} ended in state {state}: {reason}")
-    raise StationError(f"{run_id} not finished within {timeout_s:g} s (`stationctl abort`)")
 
 
 def run_drift_check(args: argparse.Namespace) -> int:
@@ -54,7 +28,9 @@ def run_drift_check(args: argparse.Namespace) -> int:
         run_id, robots = str(reply["run_id"]), list(reply["robots"])
         print(f"{run_id} started on station {client.station}: {', '.join(robots)}", file=sys.stderr)
         try:
-            _follow(client, events, run_id, args.timeout)
+            follow_run(
+                client, events, run_id, args.timeout, running={State.MEASURING}, finished="done"
+            )
         finally:
             drift = client.command("status").get("drift") or {}
             checks = {r: drift.get(r) for r in robots}

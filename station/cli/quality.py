@@ -20,14 +20,12 @@ from __future__ import annotations
 
 import argparse
 import json
-import queue
 import sys
-import time
 from pathlib import Path
 from typing import Any
 
-from station.api.models import RUNNING_STATES, State
-from station.cli.connection import StationClient, StationError, connection_parent
+from station.api.models import RUNNING_STATES
+from station.cli.connection import StationClient, StationError, connection_parent, follow_run
 from station.cli.ops import fetch_results
 from station.cli.options import guarded, key_chunk, positive_float, positive_int
 from station.config import QualitySection
@@ -169,36 +167,6 @@ def run_spc(args: argparse.Namespace) -> int:
     return 0
 
 
-def _follow_study(
-    client: StationClient, events: queue.Queue[tuple[str, Any]], study_id: str, timeout_s: float
-) -> str:
-    """The idle reason once the study has ended (StationError if it ends otherwise)."""
-    deadline = time.monotonic() + timeout_s
-    started, last = False, ""
-    while (left := deadline - time.monotonic()) > 0:
-        try:
-            key, text = events.get(timeout=left)
-        except queue.Empty:
-            break
-        if client.keys.topic_of(key) != "state":
-            continue
-        msg = json.loads(text)
-        state, reason = msg.get("state"), msg.get("reason") or ""
-        if state in RUNNING_STATES and study_id in reason:
-            started = True
-            if reason != last:
-                print(reason, file=sys.stderr)
-                last = reason
-        elif started and state in (State.IDLE, State.FAULT, State.STOPPING):
-            if state == State.IDLE and "stored" in reason:
-                return reason
-            raise StationError(f"{study_id} ended in state {state}: {reason}")
-    raise StationError(
-        f"{study_id} not finished within {timeout_s:g} s (it goes on at the station; "
-        "`stationctl abort` stops it)"
-    )
-
-
 def study_text(record: dict[str, Any]) -> str:
     sigma, cmp = record.get("max_sigma_mm"), record["compare"]
     head = (
@@ -231,7 +199,15 @@ def run_study(args: argparse.Namespace) -> int:
         reply = client.command("study", payload)
         study_id = str(reply["study_id"])
         print(f"{study_id} started on station {client.station}", file=sys.stderr)
-        _follow_study(client, events, study_id, args.timeout)
+        follow_run(
+            client,
+            events,
+            study_id,
+            args.timeout,
+            running=RUNNING_STATES,
+            finished="stored",
+            echo=True,
+        )
         records = client.history("studies", study_id)
     if len(records) != 1:
         raise StationError(f"history/studies/{study_id}: {len(records)} records, expected 1")
