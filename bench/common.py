@@ -67,3 +67,15 @@ def report(
         }
         json_path.write_text(json.dumps(payload, indent=2) + "\n")
         print(f"wrote {json_path}")
+
+
+def dump(out: Mapping[str, Any], json_path: Path | None) -> None:
+    """Print `out["figures"]` (any JSON values: counts, pairs, flags) as `key value` lines and
+    write `out` whole (figures, the run's records, machine, command) to json_path."""
+    width = max(len(k) for k in out["figures"])
+    for key, value in out["figures"].items():
+        print(f"{key:<{width}}  {value}")
+    if json_path is not None:
+        json_path.parent.mkdir(parents=True, exist_ok=True)
+        json_path.write_text(json.dumps(out, indent=2) + "\n")
+        print(f"wrote {json_path}")

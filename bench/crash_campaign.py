@@ -34,7 +34,7 @@ from collections import Counter
 from pathlib import Path
 from typing import Any
 
-from bench.common import machine, parser
+from bench.common import dump, machine, parser
 from station.api.feed import ResultFeed
 from station.tools.launch import Stack
 
@@ -246,10 +246,7 @@ def main() -> int:
         f"python -m bench.crash_campaign --seed {args.seed} --daemon {args.daemon} "
         f"--sim {args.sim} --router {args.router}"
     )
-    for key, value in out["figures"].items():
-        print(f"{key:<24} {value}")
-    if args.json:
-        args.json.write_text(json.dumps(out, indent=2) + "\n")
+    dump(out, args.json)
     return 0
 
 

@@ -18,7 +18,6 @@ time is spent; `cycles` reports how many ran.
 
 from __future__ import annotations
 
-import json
 import re
 import signal
 import sqlite3
@@ -29,7 +28,7 @@ from collections import Counter
 from pathlib import Path
 from typing import Any
 
-from bench.common import machine, parser
+from bench.common import dump, machine, parser
 from station.api.feed import ResultFeed
 from station.tools.launch import Stack
 
@@ -163,10 +162,7 @@ def main() -> int:
         + (" --calibrate" if args.calibrate else "")
         + (f" --max-s {args.max_s:g}" if args.max_s != float("inf") else "")
     )
-    for key, value in out["figures"].items():
-        print(f"{key:<26} {value}")
-    if args.json:
-        args.json.write_text(json.dumps(out, indent=2) + "\n")
+    dump(out, args.json)
     return 0
 
 
