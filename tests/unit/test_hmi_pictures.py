@@ -5,7 +5,6 @@ from __future__ import annotations
 import asyncio
 import xml.etree.ElementTree as ET
 from types import SimpleNamespace
-from typing import Any
 
 import pytest
 
@@ -13,12 +12,13 @@ from drivers.errors import DeviceError
 from station.api.models import PromptPublication
 from station.calibration.errors import CalibrationError
 from station.calibration.pictures import picture_name
-from station.calibration.procedure import Procedure, Prompt
+from station.calibration.procedure import Procedure
 from station.calibration.sensor_procedure import calibrate_sensors
 from station.config import load_station_config
 from station.config.calibration_postures import load_calibration_postures
 from station.hmi.pictures import OUT, ROOT_CONFIG, actions, draw, drawings, load_cell, main
 from station.sensorcal.board import load_board
+from tests.unit.test_calibration_restore import Hands
 
 
 def test_the_name_is_the_action_without_its_point_count():
@@ -65,19 +65,6 @@ def test_each_drawing_names_its_step_and_marks_it(tmp_path):
     main(["--config", str(ROOT_CONFIG), "--out", str(tmp_path)])
     assert not (tmp_path / "gone.svg").exists()
     assert sorted(f.stem for f in tmp_path.glob("*.svg")) == sorted(names)
-
-
-class Hands:
-    """Acknowledges every prompt; keeps them."""
-
-    def __init__(self) -> None:
-        self.prompts: list[Prompt] = []
-
-    async def show(self, prompt: Prompt) -> None:
-        self.prompts.append(prompt)
-
-    async def wait_ack(self, prompt: Prompt, timeout_s: float) -> dict[str, Any]:
-        return {"by": "test"}
 
 
 class StuckMotion:
