@@ -60,7 +60,8 @@ Keys:
   (numpy, OpenCV, Pinocchio, zenoh), which are shared with other processes and vary by some
   20 MB with what the page cache holds; rss_growth_mb_per_body: the slope of a straight line
   through stationd's VmRSS after each body but the first (with --bodies 3 or more), what 100
-  cycles would add at that rate.
+  cycles would add at that rate; rss_first_body_mb: VmRSS after the first body (each body's
+  VmRSS is printed to stderr as it ends: `--bodies 100` records the 100-cycle figure).
 """
 
 from __future__ import annotations
@@ -266,6 +267,7 @@ def busy_figures(stack: Stack, bodies: int, figures: dict[str, float]) -> None:
         cpu_share.append(1e3 * (tree_cpu_s(pid) - cpu0 - idle_fraction * wall) / len(timed))
         figures.setdefault("cycle_wall_s_first_body", wall)
         rss_after.append(rss_mb(pid))
+        print(f"body {body + 1}: rss {rss_after[-1]:.1f} MB", file=sys.stderr, flush=True)
     sub.undeclare()
     figures["overhead_per_posture_median_ms"] = float(np.median(per_posture))
     figures["overhead_cycle_per_posture_ms"] = float(np.median(cycle_share))
@@ -281,6 +283,7 @@ def busy_figures(stack: Stack, bodies: int, figures: dict[str, float]) -> None:
     if len(rss_after) >= 3:
         later = rss_after[1:]
         figures["rss_growth_mb_per_body"] = float(np.polyfit(np.arange(len(later)), later, 1)[0])
+    figures["rss_first_body_mb"] = rss_after[0]
     figures |= sim_zones(stack)
     figures["rss_mb"] = rss_mb(stack.procs["stationd"].pid)
     figures["rss_anon_mb"] = rss_mb(stack.procs["stationd"].pid, "RssAnon")
