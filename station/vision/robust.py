@@ -27,7 +27,15 @@ def robust_plane(P_mm: np.ndarray, inlier_mm: float) -> tuple[PlaneFit, np.ndarr
     rng = np.random.default_rng(_SEED)
     idx = rng.integers(0, len(P), size=(_TRIALS, 3))
     a, b, c = P[idx[:, 0]], P[idx[:, 1]], P[idx[:, 2]]
-    n = np.cross(b - a, c - a)
+    e, f = b - a, c - a
+    # e × f by components (np.cross's own arithmetic, without its axis handling)
+    n = np.column_stack(
+        [
+            e[:, 1] * f[:, 2] - e[:, 2] * f[:, 1],
+            e[:, 2] * f[:, 0] - e[:, 0] * f[:, 2],
+            e[:, 0] * f[:, 1] - e[:, 1] * f[:, 0],
+        ]
+    )
     norm = np.linalg.norm(n, axis=1)
     ok = norm > 1e-9
     n = n[ok] / norm[ok, None]

@@ -83,21 +83,22 @@ def _responses(small: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return down, along
 
 
-def _stripe_centres(
-    full: np.ndarray,
+def _stripe_candidates(
     response: np.ndarray,
     other: np.ndarray,
     axis: int,
     min_contrast: float,
-    half: int,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Sub-pixel centres of the stripe whose profile runs along image `axis` (0: down columns).
-
-    Returns (fixed coordinate, sub-pixel coordinate along `axis`, peak height) of the good peaks
-    and (fixed coordinate, integer coordinate along `axis`) of the saturated ones, in
-    full-resolution pixels.
-    """
-    r, c = np.divmod(np.flatnonzero(response > min_contrast), response.shape[1])
+    full_shape: tuple[int, int],
+    reach: int,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Full-resolution (fixed coordinate, coarse centre along `axis`) of the half-res pixels that
+    peak across the stripe whose profile runs along image `axis` (0: down the columns), at least
+    `reach` px from the image border along `axis`."""
+    # response > min_contrast (for 8-bit DN: > floor(min_contrast)), in row-major order
+    _, mask = cv2.threshold(response, float(np.floor(min_contrast)), 1, cv2.THRESH_BINARY)
+    above = cv2.findNonZero(mask)
+    cr = np.zeros((0, 2), np.intp) if above is None else above.reshape(-1, 2).astype(np.intp)
+    c, r = cr[:, 0], cr[:, 1]
     n_along = response.shape[axis]
     a, b = (r, c) if axis == 0 else (c, r)  # a: index along the profile, b: the other
     inner = (a >= 1) & (a < n_along - 1)
@@ -110,32 +111,52 @@ def _stripe_centres(
         & (val > 2 * other[r, c].astype(np.int16))
     )
     a, b = a[is_peak], b[is_peak]
-    if len(a) == 0:
-        return np.zeros(0, int), np.zeros(0), np.zeros(0), np.zeros((0, 2), int)
-    size_along, size_other = full.shape[axis], full.shape[1 - axis]
+    size_along, size_other = full_shape[axis], full_shape[1 - axis]
     # Each half-res candidate covers two full-res lines across the stripe.
     fixed = np.concatenate([2 * b, 2 * b + 1])
     centre0 = np.concatenate([2 * a, 2 * a])
-    reach = half + 2
     keep = (centre0 >= reach) & (centre0 < size_along - reach) & (fixed < size_other)
-    fixed, centre0 = fixed[keep], centre0[keep]
+    return fixed[keep], centre0[keep]
 
-    def sample(along_idx: np.ndarray) -> np.ndarray:
-        fx = fixed[:, None]
-        return full[along_idx, fx] if axis == 0 else full[fx, along_idx]
 
+def _profiles(
+    full: np.ndarray, fixed: np.ndarray, centre0: np.ndarray, axis: int, wide: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """Integer peak (the brightest sample within ±2 px of `centre0`, along `axis`) and the 8-bit
+    profile ±`wide` px around it (N×(2·wide + 1)), gathered from the flat image.
+
+    An index before the border along `axis` wraps round, as numpy's negative indices do.
+    """
+    size = full.shape[axis]
+    stride = full.shape[1] if axis == 0 else 1
+    base = fixed * (1 if axis == 0 else full.shape[1])
+    flat = full.reshape(-1)
     search = centre0[:, None] + np.arange(-2, 3)[None, :]
-    peak_i = search[np.arange(len(fixed)), np.argmax(sample(search), axis=1)]
+    peak_i = search[
+        np.arange(len(search)), np.argmax(np.take(flat, base[:, None] + stride * search), axis=1)
+    ]
+    along = peak_i[:, None] + np.arange(-wide, wide + 1)[None, :]
+    if len(along) and along.min() < 0:
+        along = np.where(along < 0, along + size, along)
+    return peak_i, np.take(flat, base[:, None] + stride * along)
+
+
+def _subpixel_peaks(
+    window_dn: np.ndarray, half: int, min_contrast: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Sub-pixel offset (px from the window's middle), peak height above the local background
+    (DN), good and saturated masks of N 8-bit profiles of 2·(`half` + 2) + 1 samples."""
     wide = half + 2
+    saturated = np.any(window_dn[:, wide - 2 : wide + 3] == _SATURATED_DN, axis=1)
+    window = window_dn.astype(np.float64)
     offsets = np.arange(-wide, wide + 1)
-    window = sample(peak_i[:, None] + offsets[None, :]).astype(np.float64)
-    saturated = np.any(window[:, wide - 2 : wide + 3] >= _SATURATED_DN, axis=1)
     # Linear background through the two samples at each end, then the maximum of the profile
     # smoothed by a Gaussian (σ = half/3 px) evaluated at continuous positions (Newton steps):
     # no pixel locking, unlike a centroid over a window fixed to the integer peak.
-    left, right = window[:, :2].mean(axis=1), window[:, -2:].mean(axis=1)
-    base = left[:, None] + (right - left)[:, None] * (offsets + wide - 0.5) / (2 * wide - 1)
-    w = window - base
+    left = 0.5 * (window[:, 0] + window[:, 1])
+    right = 0.5 * (window[:, -2] + window[:, -1])
+    ramp = (offsets + wide - 0.5) / (2 * wide - 1)
+    w = window - left[:, None] - (right - left)[:, None] * ramp[None, :]
     height = w[:, wide]
     s2 = (half / 3.0) ** 2
     # Start: parabola through the three samples at the integer peak.
@@ -145,14 +166,13 @@ def _stripe_centres(
     w32, off32 = w.astype(np.float32), offsets.astype(np.float32)
     for _ in range(_NEWTON_STEPS):
         d = off32[None, :] - x[:, None].astype(np.float32)
-        g = w32 * np.exp(np.float32(-0.5 / s2) * d * d)
-        slope = (g * d).sum(axis=1)
-        curve = (g * (d * d / s2 - 1.0)).sum(axis=1)
+        dd = d * d
+        g = w32 * np.exp(np.float32(-0.5 / s2) * dd)
+        slope = np.einsum("ij,ij->i", g, d)
+        curve = np.einsum("ij,ij->i", g, dd) / np.float32(s2) - g.sum(axis=1)
         x = x - np.clip(slope / np.where(curve < 0, curve, -1.0), -1.0, 1.0)
     good = (height > min_contrast) & ~saturated & (np.abs(x) < 1.5)
-    centre = peak_i + x
-    clipped = np.column_stack([fixed[saturated], peak_i[saturated]])
-    return fixed[good], centre[good], height[good], clipped
+    return x, height, good, saturated
 
 
 def extract_stripes(
@@ -173,14 +193,36 @@ def extract_stripes(
     if small is None:
         small = half_resolution(full)
     thr = v.stripe_min_contrast_dn
+    half = v.stripe_half_window_px
     down, along = _responses(small)
-    # Laser 0: stripe along the rows, profile down the columns; laser 1 the other way.
-    c0, r0, p0, s0 = _stripe_centres(full, down, along, 0, thr, v.stripe_half_window_px)
-    r1, c1, p1, s1 = _stripe_centres(full, along, down, 1, thr, v.stripe_half_window_px)
-    uv = np.vstack([np.column_stack([c0, r0]), np.column_stack([c1, r1])]).astype(np.float64)
-    laser = np.concatenate([np.zeros(len(c0), int), np.ones(len(r1), int)])
-    peak = np.concatenate([p0, p1])
-    candidates = len(uv) + len(s0) + len(s1)
+    # Laser 0: stripe along the rows, profile down the columns; laser 1 the other way. Both
+    # lasers' profiles are refined in one batch.
+    fixed, peak_i, windows = [], [], []
+    for axis, (response, other) in enumerate([(down, along), (along, down)]):
+        f, c0 = _stripe_candidates(response, other, axis, thr, full.shape, half + 2)
+        p, win = _profiles(full, f, c0, axis, half + 2)
+        fixed.append(f)
+        peak_i.append(p)
+        windows.append(win)
+    x, height, good, saturated = _subpixel_peaks(np.concatenate(windows), half, thr)
+    laser_all = np.repeat([0, 1], [len(fixed[0]), len(fixed[1])])
+    fixed_all, peak_all = np.concatenate(fixed), np.concatenate(peak_i)
+    centre = peak_all + x
+    # (col, row): laser 0's fixed coordinate is the column, laser 1's the row.
+    uv = np.where(
+        laser_all[good, None] == 0,
+        np.column_stack([fixed_all[good], centre[good]]),
+        np.column_stack([centre[good], fixed_all[good]]),
+    ).astype(np.float64)
+    laser = laser_all[good]
+    peak = height[good]
+    clipped_uv = np.where(
+        laser_all[saturated, None] == 0,
+        np.column_stack([fixed_all[saturated], peak_all[saturated]]),
+        np.column_stack([peak_all[saturated], fixed_all[saturated]]),
+    )
+    clipped_laser = laser_all[saturated]
+    candidates = len(uv) + len(clipped_laser)
     rays = pixels_to_rays(sensor, uv)
     P = np.full((len(uv), 3), np.nan)
     for k in (0, 1):
@@ -197,8 +239,8 @@ def extract_stripes(
         points_s_mm=P[inside],
         peak_dn=peak[inside],
         candidates=candidates,
-        saturated_uv_px=np.vstack([s0, s1[:, ::-1]]),
-        saturated_laser=np.concatenate([np.zeros(len(s0), int), np.ones(len(s1), int)]),
+        saturated_uv_px=clipped_uv,
+        saturated_laser=clipped_laser,
         clipped_fraction=float(np.count_nonzero(small >= _SATURATED_DN - 0.5) / small.size),
     )
 
