@@ -97,7 +97,7 @@ def measure_hole(image: np.ndarray, sensor: SensorModel, nominal_diameter_mm: fl
             contrast_dn=sheet_dn - black_dn,
             **figures,
         )
-    dark_dn = float(np.percentile(tiny, 0.1))
+    dark_dn = _percentile_dn(tiny, 0.1)
     if dark_dn > black_dn + 0.5 * (sheet_dn - black_dn):
         return _fail(
             Reason.HOLE_NOT_FOUND,
@@ -166,6 +166,17 @@ def _sheet_level(tiny: np.ndarray, stripe_uv_px: np.ndarray) -> float:
     return float(np.median(tiny[r, c])) if len(r) else 0.0
 
 
+def _percentile_dn(image: np.ndarray, q: float) -> float:
+    """`np.percentile(image, q)` (linear, the same value) of an 8-bit image, from its histogram."""
+    n = image.size
+    cum = np.cumsum(cv2.calcHist([image], [0], None, [256], [0, 256]).ravel())
+    at = np.true_divide(q, 100) * (n - 1)
+    lo = int(np.floor(at))
+    t = at - lo
+    a, b = np.searchsorted(cum, [lo, min(lo + 1, n - 1)], side="right").astype(np.float64)
+    return float(b - (b - a) * (1 - t) if t >= 0.5 else a + (b - a) * t)
+
+
 def _find_hole_blob(
     tiny: np.ndarray,
     threshold_dn: float,
@@ -232,13 +243,15 @@ def _subpixel_edge(
     mx = (px[:, None] + s[None, :] * nx[:, None]).astype(np.float32)
     my = (py[:, None] + s[None, :] * ny[:, None]).astype(np.float32)
     rows, cols = image.shape
-    inside = (mx.min(axis=1) >= 0) & (my.min(axis=1) >= 0)
-    inside &= (mx.max(axis=1) <= cols - 1) & (my.max(axis=1) <= rows - 1)
+    # A profile is straight: its extremes are its ends.
+    mx_lo, mx_hi = np.minimum(mx[:, 0], mx[:, -1]), np.maximum(mx[:, 0], mx[:, -1])
+    my_lo, my_hi = np.minimum(my[:, 0], my[:, -1]), np.maximum(my[:, 0], my[:, -1])
+    inside = (mx_lo >= 0) & (my_lo >= 0) & (mx_hi <= cols - 1) & (my_hi <= rows - 1)
     # Bilinear samples from a float copy of the region around the ellipse.
-    x0 = int(np.clip(np.floor(mx.min()), 0, cols - 1))
-    y0 = int(np.clip(np.floor(my.min()), 0, rows - 1))
-    x1 = int(np.clip(np.ceil(mx.max()) + 2, x0 + 1, cols))
-    y1 = int(np.clip(np.ceil(my.max()) + 2, y0 + 1, rows))
+    x0 = int(np.clip(np.floor(mx_lo.min()), 0, cols - 1))
+    y0 = int(np.clip(np.floor(my_lo.min()), 0, rows - 1))
+    x1 = int(np.clip(np.ceil(mx_hi.max()) + 2, x0 + 1, cols))
+    y1 = int(np.clip(np.ceil(my_hi.max()) + 2, y0 + 1, rows))
     roi = image[y0:y1, x0:x1].astype(np.float32)
     prof = cv2.remap(roi, mx - x0, my - y0, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
     prof = prof.astype(np.float64)
