@@ -49,5 +49,8 @@ def robust_plane(P_mm: np.ndarray, inlier_mm: float) -> tuple[PlaneFit, np.ndarr
         inliers = np.ones(len(P), dtype=bool)
     for _ in range(2):  # least squares on the inliers, then re-select once against that plane
         fit = fit_plane(P[inliers])
-        inliers = np.abs((P - fit.centroid) @ fit.normal) < inlier_mm
+        selected = np.abs((P - fit.centroid) @ fit.normal) < inlier_mm
+        if np.array_equal(selected, inliers):
+            return fit, inliers  # the same points again: every later fit would be this one
+        inliers = selected
     return fit_plane(P[inliers]), inliers
