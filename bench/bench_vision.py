@@ -10,9 +10,15 @@ Sensor: config/sensors/line_cross_v1.toml. Images from sim_devices/camera_render
 - spheres: `--plates` sphere-plate images, Ø10 mm spheres placed as station/vision/sphere.py says,
   each plate moved by a random rigid motion (≤ 0.25° per axis, ≤ 0.3 mm per axis);
 - times: median over all images of the first call on each freshly rendered image (`*_time_*`)
-  and of a second call on the same image (`*_warm_*`, caches warm); cv2 and BLAS on one thread.
+  and of a second call on the same image (`*_warm_*`, caches warm); cv2 and BLAS on one thread;
+  `*_cpu_median_ms`: the process CPU time of the first call (what a loaded machine does not
+  inflate as much as the wall time);
+- `--save PATH` writes every measured number (centres, normals, diameters, per image, NaN where
+  not measured) to an .npy file; `--against PATH` compares this run's numbers with such a file
+  of another tree (same seed and sizes, hence the same images): max_diff_vs_reference (mm, or
+  unit-normal components) and measured_differently (images measured in one and not the other).
 
-Run: .venv/bin/python -m bench.bench_vision [--json PATH]
+Run: .venv/bin/python -m bench.bench_vision [--json PATH] [--save PATH] [--against PATH]
 """
 
 from __future__ import annotations
@@ -55,15 +61,35 @@ def random_sheet(rng: np.random.Generator) -> np.ndarray:
     )
 
 
+CPU_MS: dict[str, list[float]] = {"hole": [], "surface": [], "sphere": []}
+
+
 def timed(fn, *args):
     """Result of fn(*args), the time (ms) of that first call on a fresh image, and the time of
-    a second call on the same image (caches warm)."""
+    a second call on the same image (caches warm); the first call's CPU time goes to CPU_MS."""
+    c0 = time.process_time()
     t0 = time.perf_counter()
     out = fn(*args)
     t1 = time.perf_counter()
+    c1 = time.process_time()
     fn(*args)
     t2 = time.perf_counter()
+    kind = {measure_hole: "hole", measure_surface_point: "surface"}.get(fn, "sphere")
+    CPU_MS[kind].append(1e3 * (c1 - c0))
     return out, 1e3 * (t1 - t0), 1e3 * (t2 - t1)
+
+
+def numbers(result) -> list[float]:
+    """The measured numbers of one result (NaN where it was not measured)."""
+    names = ("centre_s_mm", "normal_s", "diameter_mm", "baseline_centre_s_mm", "point_s_mm")
+    sizes = {"diameter_mm": 1}
+    out: list[float] = []
+    for name in names:
+        if hasattr(result, name):
+            value = getattr(result, name)
+            size = sizes.get(name, 3)
+            out += [np.nan] * size if value is None else list(np.ravel(value).astype(float))
+    return out
 
 
 def main() -> None:
@@ -72,12 +98,15 @@ def main() -> None:
     p.add_argument("--surfaces", type=int, default=40)
     p.add_argument("--plates", type=int, default=20)
     p.add_argument("--seed", type=int, default=2026)
+    p.add_argument("--save", type=Path, metavar="PATH", help="write the measured numbers (.npy)")
+    p.add_argument("--against", type=Path, metavar="PATH", help="compare with a --save file")
     args = p.parse_args()
     cv2.setNumThreads(1)
     sensor = load_sensor_model(SENSOR)
     rng = np.random.default_rng(args.seed)
     measure_hole(render_hole(sensor, random_sheet(rng), 10.0, rng), sensor, 10.0)  # warm-up
 
+    measured: list[list[float]] = []
     err, base, ddiam, dnorm, t_hole, w_hole, hole_failed = [], [], [], [], [], [], 0
     for _ in range(args.holes):
         H = random_sheet(rng)
@@ -85,6 +114,7 @@ def main() -> None:
         r, ms, warm = timed(measure_hole, render_hole(sensor, H, d, rng), sensor, d)
         t_hole.append(ms)
         w_hole.append(warm)
+        measured.append(numbers(r))
         if not r.ok:
             hole_failed += 1
             print(f"hole not measured: {r.quality.reason} {r.quality.detail}")
@@ -100,6 +130,7 @@ def main() -> None:
         r, ms, warm = timed(measure_surface_point, render_surface(sensor, H, rng), sensor)
         t_surf.append(ms)
         w_surf.append(warm)
+        measured.append(numbers(r))
         if not r.ok:
             surf_failed += 1
             print(f"surface point not measured: {r.quality.reason} {r.quality.detail}")
@@ -122,6 +153,7 @@ def main() -> None:
         t_sph.append(ms)
         w_sph.append(warm)
         for r in results:
+            measured.append(numbers(r))
             if not r.ok:
                 sph_failed += 1
                 print(f"sphere not measured: {r.quality.reason} {r.quality.detail}")
@@ -149,7 +181,19 @@ def main() -> None:
         "hole_time_warm_median_ms": float(np.median(w_hole)),
         "surface_time_warm_median_ms": float(np.median(w_surf)),
         "sphere_time_warm_median_ms": float(np.median(w_sph)),
-    }
+    } | {f"{kind}_cpu_median_ms": float(np.median(ms)) for kind, ms in CPU_MS.items() if ms}
+    flat = np.array([x for row in measured for x in row])
+    if args.save:
+        np.save(args.save, flat)
+    if args.against:
+        ref = np.load(args.against)
+        if ref.shape != flat.shape:
+            raise SystemExit(f"--against {args.against}: {ref.size} numbers, this run {flat.size}")
+        both = np.isfinite(ref) & np.isfinite(flat)
+        figures["max_diff_vs_reference"] = float(np.max(np.abs(ref - flat)[both], initial=0.0))
+        figures["measured_differently"] = float(
+            np.count_nonzero(np.isfinite(ref) != np.isfinite(flat))
+        )
     title = (
         f"vision vs rendered truth: {args.holes} holes, {args.surfaces} surfaces, "
         f"{args.plates} sphere plates (seed {args.seed}, one thread)"
