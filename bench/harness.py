@@ -30,6 +30,7 @@ from station.daemon.cycle import finish_body, measure_robot, run_cycle
 from station.devices import StationDrivers
 from station.features import FeatureList
 from station.geometry import invert, transform_points
+from station.sequencer.guard import ZoneGuard, load_zone_plan
 from station.store.calibrations import CalibrationStore
 from station.store.results import ResultStore
 
@@ -121,6 +122,13 @@ class BenchStation:
     def config(self) -> StationConfig:
         return self.station.config
 
+    def guard(self) -> ZoneGuard | None:
+        """A fresh guard of the station's zone plan (`[cycle] zone_plan_file`), so that the
+        bench's robots share the cell's zones as the daemon's cycle does (the sim counts any
+        two robots in one zone at once)."""
+        name = self.config.cycle.zone_plan_file
+        return None if name is None else load_zone_plan(self.config_path.parent / name).guard()
+
     @property
     def features(self) -> FeatureList:
         return self.station.features
@@ -184,6 +192,7 @@ class BenchStation:
             self.setups(robots),
             self.config.cycle,
             lambda _p: None,
+            guard=self.guard(),
         )
         body = self.cell.world.body
         assert body is not None
@@ -253,6 +262,7 @@ class BenchStation:
             setups,
             self.config.cycle,
             lambda _p: None,
+            guard=self.guard(),
         )
         truth = self.body_truth()
         self.results.commit(result["result_id"], result["body_id"], result)
@@ -260,9 +270,17 @@ class BenchStation:
         results = [result]
         again = subset(feature_ids)
         for _ in range(repeats - 1):
+            guard = self.guard()
             runs = await asyncio.gather(
                 *(
-                    measure_robot(setup, again.for_robot(name), self.config.cycle, lambda _r: None)
+                    measure_robot(
+                        setup,
+                        again.for_robot(name),
+                        self.config.cycle,
+                        lambda _r: None,
+                        None,
+                        guard,
+                    )
                     for name, setup in setups.items()
                 )
             )

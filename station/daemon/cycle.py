@@ -267,11 +267,13 @@ async def run_cycle(
     body_id_override: str | None = None,
     on_body: Callable[[str], None] | None = None,
     compensation: Compensation | None = None,
+    guard: ZoneGuard | None = None,
 ) -> tuple[dict[str, Any], int]:
     """`accept_body` then `measure_body` (for the benches; the daemon runs `CycleRun`);
     returns (complete result, PLC body sequence number). The caller commits the result, then
     reports it to the PLC (`finish_body`). compensation: results at its reference temperature
-    from the PLC's temperatures read once the body is clamped."""
+    from the PLC's temperatures read once the body is clamped. guard: the zones between
+    neighbouring robots, as the daemon's cycle holds them."""
     body_id, line = await accept_body(drivers.plc, cfg, body_id_override)
     if on_body is not None:
         on_body(body_id)
@@ -279,7 +281,16 @@ async def run_cycle(
     if compensation is not None:
         thermal = (compensation, await read_temperatures(drivers.plc))
     result = await measure_body(
-        station_id, cycle, body_id, line.body_seq, features, robots, cfg, progress, thermal=thermal
+        station_id,
+        cycle,
+        body_id,
+        line.body_seq,
+        features,
+        robots,
+        cfg,
+        progress,
+        guard=guard,
+        thermal=thermal,
     )
     return result, line.body_seq
 
