@@ -46,23 +46,30 @@ def test_engineer_calibrates_r1_acknowledging_every_prompt_then_measures(station
     shown: dict[int, str | None] = {}  # seq -> the picture the page showed
     deadline = time.monotonic() + 4 * TIMEOUT_S
     ack = page.locator("#btn-ack")
+    # Wait on the page itself: either the run is over, or a prompt not yet acked can be acked.
+    next_step = (
+        "(acked) => { const s = document.querySelector('#state').textContent;"
+        " const b = document.querySelector('#btn-ack');"
+        " const seq = Number(document.querySelector('#prompt-seq').textContent);"
+        " const ackable = b.offsetParent !== null && !b.disabled && !acked.includes(seq);"
+        " return s === 'idle' || ackable; }"
+    )
     while time.monotonic() < deadline:
+        remaining_ms = max(1.0, (deadline - time.monotonic()) * 1000.0)
+        page.wait_for_function(next_step, arg=acked, timeout=remaining_ms)
         if page.locator("#state").text_content() == "idle":
             break
-        if ack.is_visible() and ack.is_enabled():
-            seq = int(page.locator("#prompt-seq").text_content())
-            if seq not in acked:
-                page.wait_for_function(
-                    "() => { const i = document.querySelector('#prompt-picture');"
-                    " return i.complete && i.naturalWidth > 0 && !i.hidden; }"
-                )
-                shown[seq] = page.locator("#prompt-picture").get_attribute("data-picture")
-                if not acked:
-                    shot(page, "calibration_prompt")
-                ack.click()
-                expect(page.locator("#cmd-message")).to_contain_text(f'"acked":{seq}}}')
-                acked.append(seq)
-        page.wait_for_timeout(50)
+        seq = int(page.locator("#prompt-seq").text_content())
+        page.wait_for_function(
+            "() => { const i = document.querySelector('#prompt-picture');"
+            " return i.complete && i.naturalWidth > 0 && !i.hidden; }"
+        )
+        shown[seq] = page.locator("#prompt-picture").get_attribute("data-picture")
+        if not acked:
+            shot(page, "calibration_prompt")
+        ack.click()
+        expect(page.locator("#cmd-message")).to_contain_text(f'"acked":{seq}}}')
+        acked.append(seq)
     else:
         pytest.fail(f"calibration not finished; acked {acked}")
     status = stack.wait_state("idle", TIMEOUT_S)
