@@ -137,19 +137,11 @@ def status_text(status: Mapping[str, Any], station: str) -> str:
     calibrations = status.get("calibrations") or {}
     if calibrations:
         lines.append("active calibrations:")
-        width = max(len(str(r)) for r in calibrations)
-        lines += [
-            f"  {str(r).ljust(width)}  {'none' if s is None else brief(s)}"
-            for r, s in sorted(calibrations.items())
-        ]
+        lines += _per_robot(calibrations, "none")
     sensors = status.get("sensor_calibrations") or {}
     if sensors:
         lines.append("active sensor calibrations:")
-        width = max(len(str(r)) for r in sensors)
-        lines += [
-            f"  {str(r).ljust(width)}  {'none (nominal sensor file)' if s is None else brief(s)}"
-            for r, s in sorted(sensors.items())
-        ]
+        lines += _per_robot(sensors, "none (nominal sensor file)")
     lines += [f"warning: {w}" for w in status.get("warnings") or []]
     alarms = status.get("alarms") or []
     if alarms:
@@ -209,6 +201,16 @@ def prompt_text(prompt: Mapping[str, Any]) -> str:
 def calibration_text(robot: str, summary: Mapping[str, Any] | None) -> str:
     """One line for a stored calibration summary of a robot."""
     return f"{robot}: {'not stored' if summary is None else brief(summary)}"
+
+
+def _per_robot(records: Mapping[str, Any], none_text: str) -> list[str]:
+    """One indented line per robot, names padded to one width: its record in brief or
+    `none_text`."""
+    width = max(len(str(r)) for r in records)
+    return [
+        f"  {str(r).ljust(width)}  {none_text if s is None else brief(s)}"
+        for r, s in sorted(records.items())
+    ]
 
 
 def brief(value: Any) -> str:

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import json
 import tomllib
+from collections.abc import Iterable
 from pathlib import Path
 from typing import Annotated, Any, Literal, TypeVar
 
@@ -257,6 +258,12 @@ class DriftArtefact(StrictModel):
     diameter_mm: float = Field(gt=0)
 
 
+def _repeated(names: Iterable[str]) -> list[str]:
+    """The names that occur more than once, sorted."""
+    seen = list(names)
+    return sorted({n for n in seen if seen.count(n) > 1})
+
+
 class DriftSection(StrictModel):
     """Drift checks on the reference artefacts (docs/quality.md "Drift check"): `repeats`
     approaches per check, the alarm after `consecutive` checks beyond `threshold_mm`; on a
@@ -272,9 +279,7 @@ class DriftSection(StrictModel):
     @field_validator("artefacts")
     @classmethod
     def _one_per_robot(cls, artefacts: list[DriftArtefact]) -> list[DriftArtefact]:
-        names = [a.robot for a in artefacts]
-        dupes = sorted({n for n in names if names.count(n) > 1})
-        if dupes:
+        if dupes := _repeated(a.robot for a in artefacts):
             raise ValueError(f"one drift artefact per robot, repeated: {', '.join(dupes)}")
         return artefacts
 
@@ -334,9 +339,7 @@ class StationConfig(StrictModel):
     @field_validator("robots")
     @classmethod
     def _unique_robot_names(cls, robots: list[RobotEntry]) -> list[RobotEntry]:
-        names = [r.name for r in robots]
-        dupes = sorted({n for n in names if names.count(n) > 1})
-        if dupes:
+        if dupes := _repeated(r.name for r in robots):
             raise ValueError(f"robot names must be unique, repeated: {', '.join(dupes)}")
         return robots
 
