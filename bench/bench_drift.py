@@ -12,7 +12,13 @@ drift check is the reference, then three scenarios, each with a fresh reference:
   between checks for `--hours` (arm warm-up 3 K with τ 1 h, cell +0.25 K/h, link growth and
   zero drift as config/sim/world.toml has them): the drift over time and when it alarms. Each
   robot is calibrated at `--calibrate-at-h` of the shift (0: the arms cold; 3: nearly warm).
+  The shift is run twice from the same reference time: as calibrated (`thermal_…`) and with
+  the calibration brought to the PLC's cell temperature (`thermal_compensated_…`, docs/quality.md
+  "Robot thermal compensation"; method 1 has no model to scale, so it stays as calibrated).
+The noise and step scenarios run compensated (the station as the daemon runs it).
 Settings from config/station.toml [quality.drift] (threshold, consecutive, repeats).
+`--world PATH` another world file; `--methods r1=kinematic_compensated,...` instead of the
+robots' configured methods.
 
     .venv/bin/python -m bench.bench_drift --json var/bench/drift.json
 """
@@ -29,6 +35,7 @@ import numpy as np
 
 from bench.common import parser, report
 from bench.harness import BenchStation
+from station.daemon.cycle import read_temperatures
 from station.daemon.drift import DriftRun
 from station.quality.drift import DriftSettings
 from station.quality.drift_monitor import DriftMonitor
@@ -54,6 +61,7 @@ class Checker:
         self.away = st.features.for_robot(robot)[0].posture
         self.monitor: DriftMonitor | None = None
         self.fresh_count = 0
+        self.compensate = True  # the calibration at the PLC's cell temperature
 
     def fresh(self) -> None:
         self.fresh_count += 1
@@ -73,6 +81,7 @@ class Checker:
             self.monitor,
             "bench",
             lambda check, alarm: out.append((check, alarm)),
+            (lambda: read_temperatures(self.st.drivers.plc)) if self.compensate else None,
         )
         await run.run()
         return out[0]
@@ -130,10 +139,11 @@ async def step(c: Checker, step_mm: float, max_checks: int) -> dict[str, Any]:
     }
 
 
-async def thermal(c: Checker, hours: float, dt_h: float) -> dict[str, Any]:
+async def thermal(c: Checker, hours: float, dt_h: float, t0: float) -> dict[str, Any]:
+    """The shift from cell time t0 (s): the reference check there, then every dt_h."""
     world = c.st.cell.world
     c.fresh()
-    t0 = world.clock_s
+    world.clock_s = t0
     await c.check()
     series, first_alarm_h = [], None
     for k in range(1, round(hours / dt_h) + 1):
@@ -143,6 +153,7 @@ async def thermal(c: Checker, hours: float, dt_h: float) -> dict[str, Any]:
             {
                 "h": k * dt_h,
                 "arm_c": world.arm_temperature_c(),
+                "cell_c": world.cell_temperature_c(),
                 "drift_mm": check["drift_mm"],
                 "beyond": check["beyond"],
             }
@@ -160,10 +171,10 @@ async def run(args: Any) -> tuple[dict[str, float], dict[str, Any]]:
     figures: dict[str, float] = {}
     detail: dict[str, Any] = {}
     tmp = Path(tempfile.mkdtemp(prefix="bench-drift-"))
-    async with BenchStation(time_scale=args.time_scale, bodies=1) as st:
+    async with BenchStation(time_scale=args.time_scale, bodies=1, world=args.world) as st:
         dq = st.config.quality.drift
         settings = DriftSettings(dq.threshold_mm, dq.consecutive)
-        methods = {r.name: r.calibration_method for r in st.config.robots}
+        methods = {r.name: r.calibration_method for r in st.config.robots} | args.methods
         for robot in args.robots:
             # each robot calibrated at the same hour of the shift (the scenarios before it
             # moved the clock on): the arms' warm-up then runs from that hour
@@ -173,9 +184,14 @@ async def run(args: Any) -> tuple[dict[str, float], dict[str, Any]]:
             out = {"method": methods[robot], "calibration_wall_s": wall}
             out["noise"] = await noise(c, args.noise)
             out["step"] = await step(c, args.step_mm, args.max_checks)
-            out["thermal"] = await thermal(c, args.hours, args.dt_h)
+            t0 = st.cell.world.clock_s
+            c.compensate = False
+            out["thermal"] = await thermal(c, args.hours, args.dt_h, t0)
+            c.compensate = True
+            out["thermal_compensated"] = await thermal(c, args.hours, args.dt_h, t0)
             detail[robot] = out
             n, s, t = out["noise"], out["step"], out["thermal"]
+            tc = out["thermal_compensated"]
             figures[f"{robot}.noise_false_alarms"] = n["false_alarms"]
             figures[f"{robot}.noise_checks"] = n["checks"]
             figures[f"{robot}.noise_drift_p95_mm"] = n["drift_p95_mm"]
@@ -185,6 +201,10 @@ async def run(args: Any) -> tuple[dict[str, float], dict[str, Any]]:
             figures[f"{robot}.step_checks_to_alarm_max"] = s["checks_to_alarm_max"] or -1
             figures[f"{robot}.thermal_first_alarm_h"] = t["first_alarm_h"] or -1
             figures[f"{robot}.thermal_max_drift_mm"] = max(p["drift_mm"] for p in t["series"])
+            figures[f"{robot}.thermal_compensated_first_alarm_h"] = tc["first_alarm_h"] or -1
+            figures[f"{robot}.thermal_compensated_max_drift_mm"] = max(
+                p["drift_mm"] for p in tc["series"]
+            )
         detail["settings"] = {
             "threshold_mm": dq.threshold_mm,
             "consecutive": dq.consecutive,
@@ -196,6 +216,8 @@ async def run(args: Any) -> tuple[dict[str, float], dict[str, Any]]:
             "hours": args.hours,
             "dt_h": args.dt_h,
             "calibrate_at_h": args.calibrate_at_h,
+            "world": str(args.world) if args.world else "config/sim/world.toml",
+            "methods": {r: methods[r] for r in args.robots},
         }
     return figures, detail
 
@@ -212,8 +234,13 @@ def main() -> None:
         "--calibrate-at-h", type=float, default=0.0, help="hour of the shift (0: arms cold)"
     )
     p.add_argument("--time-scale", type=float, default=0.001)
+    p.add_argument("--world", type=Path, default=None, help="world file (config/sim/world.toml)")
+    p.add_argument(
+        "--methods", default="", help="robot=method,... instead of the configured methods"
+    )
     args = p.parse_args()
     args.robots = args.robots.split(",")
+    args.methods = dict(m.split("=", 1) for m in args.methods.split(",") if m)
     t0 = time.perf_counter()
     figures, detail = asyncio.run(run(args))
     detail["wall_s"] = time.perf_counter() - t0

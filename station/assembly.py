@@ -12,10 +12,13 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import logging
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
+
+import numpy as np
 
 from drivers.errors import DeviceError
 from station.calibration.artefact_config import ArtefactConfig, load_artefacts
@@ -30,6 +33,7 @@ from station.calibration.methods import (
     sensor_model,
 )
 from station.calibration.procedure import Procedure
+from station.calibration.robot_thermal import RobotThermal, robot_thermal
 from station.config import StationConfig, load_station_config
 from station.config.calibration_postures import CalibrationPostures, load_calibration_postures
 from station.devices import RobotDrivers, StationDrivers, build_drivers
@@ -37,10 +41,13 @@ from station.features import FeatureList, load_features
 from station.kinematics import RobotModel, load_robot_model
 from station.kinematics.model_config import load_robot_config
 from station.quality.feature_uncertainty import ChainUncertainty
+from station.quality.thermal import Temperatures
 from station.sensorcal.board import load_board
 from station.store.calibrations import CalibrationStore
 from station.store.results import ResultStore
 from station.vision.sensor import SensorModel, load_sensor_model
+
+log = logging.getLogger(__name__)
 
 
 @dataclass
@@ -53,6 +60,23 @@ class RobotSetup:
     calibration: dict[str, Any] | None
     unusable: str = ""  # why there is no pose source (no or the wrong calibration)
     uncertainty: ChainUncertainty | None = None  # U95 of its features (issue 17)
+    thermal: RobotThermal | None = None  # its calibration at the cell temperature
+
+    def at(self, temps: Temperatures) -> RobotSetup:
+        """This setup at the PLC's temperatures: the kinematic calibration's links grown to
+        the cell temperature when it is compensated; either way `calibration["thermal"]` says
+        whether it was and why not (station.calibration.robot_thermal)."""
+        if self.thermal is None or self.calibration is None:
+            return self
+        cal = self.thermal.at(temps.cell_c)
+        poses = self.poses
+        if cal is not None:
+
+            def poses(_posture: int, q_ctrl_rad: np.ndarray) -> np.ndarray:
+                return cal.H_w_s(np.asarray(q_ctrl_rad, dtype=float))
+
+        calibration = {**self.calibration, "thermal": self.thermal.statement(temps.cell_c)}
+        return dataclasses.replace(self, poses=poses, calibration=calibration)
 
 
 @dataclass
@@ -76,6 +100,8 @@ class Station:
     """Calibration method name -> the method (`station.calibration.methods`)."""
     repeatability_mm: dict[str, float | None] = field(default_factory=dict)
     """Per robot the ISO 9283 repeatability of its model file (None: not stated)."""
+    link_expansion: dict[str, tuple[float | None, str]] = field(default_factory=dict)
+    """Per robot its model file's link expansion (1/K, None: not stated) and its source."""
 
     @classmethod
     def from_config(
@@ -103,6 +129,7 @@ class Station:
         board = load_board(base / config.boards_file) if config.boards_file else None
         measuring = {r.name: [f.posture for f in features.for_robot(r.name)] for r in config.robots}
         state = state_dir if state_dir is not None else base / config.station.state_dir
+        sections = {r.name: load_robot_config(base / r.model_file).robot for r in config.robots}
         return cls(
             config_path=path,
             config=config,
@@ -124,9 +151,9 @@ class Station:
             calibrations=CalibrationStore(state / "calibrations.sqlite"),
             results=ResultStore(state / "results.sqlite"),
             methods=METHODS,
-            repeatability_mm={
-                r.name: load_robot_config(base / r.model_file).robot.repeatability_mm
-                for r in config.robots
+            repeatability_mm={r: c.repeatability_mm for r, c in sections.items()},
+            link_expansion={
+                r: (c.link_expansion_per_c, c.link_expansion_source) for r, c in sections.items()
             },
         )
 
@@ -149,7 +176,17 @@ class Station:
             motion={r: d.motion for r, d in robots.items()},
             joints={r: d.joints for r, d in robots.items()},
             outage_window_s=self.config.cycle.outage_ride_through_s,
+            cell_temperature=self.cell_temperature_c,
         )
+
+    async def cell_temperature_c(self) -> float | None:
+        """The PLC's cell air temperature now (°C); None when not valid or the PLC does not
+        answer (logged)."""
+        try:
+            return (await self.drivers.plc.read_temperatures()).cell_c
+        except DeviceError as exc:
+            log.warning("no cell temperature from the PLC: %s", exc)
+            return None
 
     async def calibrate(
         self, method: str, proc: Procedure, robots: list[str], cell: CellData | None = None
@@ -209,6 +246,14 @@ class Station:
                 }
                 setup.uncertainty = ChainUncertainty(
                     robot.name, record.record, self.repeatability_mm.get(robot.name)
+                )
+                alpha, source = self.link_expansion.get(robot.name, (None, ""))
+                setup.thermal = robot_thermal(
+                    robot.name,
+                    record.record,
+                    self.config.quality.temperature.compensate_robots,
+                    alpha,
+                    source,
                 )
             setups[robot.name] = setup
         return setups

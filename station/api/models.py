@@ -134,6 +134,22 @@ COMMAND_PAYLOADS: dict[str, type[Command]] = {
 # --- publications and the records they carry -----------------------------------------------
 
 
+class RobotThermalStatement(_Open):
+    """Whether the robot's calibration was brought to the cell temperature (docs/quality.md
+    "Robot thermal compensation"): the record's and the PLC's cell air temperature (°C; None:
+    not known), the links' expansion (1/K) and its source, the link-length factor applied
+    (None: not compensated, `reason` says why) and what was not estimated."""
+
+    compensated: bool
+    reason: str | None
+    calibrated_cell_c: float | None
+    cell_c: float | None
+    link_expansion_per_c: float | None
+    link_expansion_source: str
+    link_scale: float | None
+    joint_zero_drift: str
+
+
 class CalibrationRef(_Open):
     """Which calibration measured a feature: the global one (`method`, `id`) and the sensor
     calibration whose model the vision used (`sensor_calibration`; None: the nominal file)."""
@@ -141,6 +157,7 @@ class CalibrationRef(_Open):
     method: CalibrationMethod
     id: int
     sensor_calibration: int | None = None
+    thermal: RobotThermalStatement | None = None  # the calibration at the cell temperature
 
 
 class PostureTiming(_Open):

@@ -40,7 +40,8 @@ log = logging.getLogger(__name__)
 class Instruments:
     """Drivers by role; cameras, motion and joint readouts by robot name. outage_window_s:
     how long a tracker or arm step waits for its instrument's lost link to come back (s,
-    counted from the moment the outage was first met, over the whole run)."""
+    counted from the moment the outage was first met, over the whole run). cell_temperature:
+    reads the cell air temperature a record is taken at."""
 
     tracker: LaserTracker
     arm: MeasuringArm
@@ -51,6 +52,9 @@ class Instruments:
         default_factory=lambda: {"tracker": 0, "arm_points": 0, "images": 0, "moves": 0}
     )
     outage_window_s: float = 0.0
+    # the line PLC's cell air temperature (°C; None: not valid or no answer), stored with the
+    # record (None: the calibration does not know it)
+    cell_temperature: Callable[[], Awaitable[float | None]] | None = None
     _outages: dict[str, Outage] = field(default_factory=dict)
 
     async def through_outage(

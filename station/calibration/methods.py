@@ -33,6 +33,7 @@ from station.calibration.method2_procedure import (
     calibrate_kinematic_compensated,
 )
 from station.calibration.procedure import Procedure
+from station.calibration.robot_thermal import record_temperature
 from station.calibration.sensor_procedure import calibrate_sensors
 from station.config import describe_error, dotted_path
 from station.sensorcal.record import SensorCalibrationRecord, to_sensor_model
@@ -123,6 +124,10 @@ def _model_poses(robot: str, record: KinematicRecord) -> PoseSource:
     return by_model
 
 
+async def _cell_c(ins: Instruments) -> float | None:
+    return None if ins.cell_temperature is None else await ins.cell_temperature()
+
+
 @dataclass(frozen=True)
 class Method:
     """One calibration method: procedure, record schema, pose source."""
@@ -135,9 +140,12 @@ class Method:
     async def run(
         self, proc: Procedure, ins: Instruments, cell: CellData, robots: list[str]
     ) -> dict[str, Any]:
-        """The guided procedure for `robots`; the complete record, checked against the schema
-        (CalibrationError naming the field), not yet stored."""
+        """The guided procedure for `robots`; the complete record with the cell temperature it
+        was taken at (`temperature`), checked against the schema (CalibrationError naming the
+        field), not yet stored."""
+        start_c = await _cell_c(ins)
         record = await self.procedure(proc, ins, cell, robots)
+        record["temperature"] = record_temperature(start_c, await _cell_c(ins))
         self.check(record, robots)
         return record
 

@@ -241,6 +241,9 @@ class TemperatureSection(StrictModel):
     (body frame W, mm: the primary locating pin), about which it grows."""
 
     compensate: bool = True
+    # the robots' calibrations brought to the PLC's cell temperature (docs/quality.md
+    # "Robot thermal compensation"; the links' expansion from each robot model file)
+    compensate_robots: bool = True
     reference_c: float = 20.0
     expansion_per_c: float = Field(default=11.5e-6, ge=0, lt=1e-3)
     fixed_point_w_mm: tuple[float, float, float] = (0.0, 0.0, 0.0)

@@ -203,8 +203,11 @@ async def measure_body(
     through `guard`), their images measured on `pool`; the complete result (every feature
     present, measured or with its reason). thermal: the compensation and the PLC's
     temperatures; every feature then states its temperature and, when compensated, is
-    reported at the reference temperature (`station.measurement.at_reference`)."""
+    reported at the reference temperature (`station.measurement.at_reference`), and each
+    robot measures with its calibration at the cell temperature (`RobotSetup.at`)."""
     started = utc_now()
+    if thermal is not None:  # the robots' calibrations at the cell temperature
+        robots = {name: setup.at(thermal[1]) for name, setup in robots.items()}
     total = len(features.features)
     done = 0
 

@@ -11,7 +11,7 @@ not measured, fails the run after the others were checked (RunFailed names each)
 from __future__ import annotations
 
 import logging
-from collections.abc import Callable
+from collections.abc import Awaitable, Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -22,6 +22,7 @@ from station.daemon.cycle import measure_robot
 from station.daemon.sequencer import RunFailed
 from station.features import Feature
 from station.quality.drift_monitor import DriftMonitor
+from station.quality.thermal import Temperatures
 
 log = logging.getLogger(__name__)
 
@@ -73,6 +74,9 @@ class DriftRun:
     monitor: DriftMonitor
     trigger: str
     on_check: Callable[[dict[str, Any], bool], None]
+    # the PLC's temperatures, read once per check: each robot's calibration at the cell
+    # temperature (RobotSetup.at); None: as calibrated, stated nowhere
+    temperatures: Callable[[], Awaitable[Temperatures]] | None = None
 
     @property
     def label(self) -> str:
@@ -88,8 +92,9 @@ class DriftRun:
     async def run(self) -> str:
         failed = []
         done = []
+        temps = None if self.temperatures is None else await self.temperatures()
         for robot in self.robots:
-            setup = self.setups[robot]
+            setup = self.setups[robot] if temps is None else self.setups[robot].at(temps)
             if setup.poses is None:
                 failed.append(f"{robot}: {setup.unusable or 'no active calibration'}")
                 continue

@@ -55,6 +55,7 @@ from station.calibration.errors import CalibrationError
 from station.calibration.methods import method
 from station.clock import utc_now
 from station.config import ConfigError, StationConfig
+from station.daemon.cycle import read_temperatures
 from station.daemon.drift import DriftRun
 from station.daemon.history import (
     calibration_history,
@@ -545,6 +546,7 @@ class StationDaemon:
             self.drift,
             trigger,
             self._drift_checked,
+            lambda: read_temperatures(self.drivers.plc),
         )
 
     def _start_drift(self, robots: list[str], trigger: str) -> DriftCheckReply:

@@ -77,6 +77,22 @@ class RobotSection(StrictModel):
     repeatability_mm: Number | None = Field(
         default=None, gt=0.0, description="ISO 9283 pose repeatability RP (datasheet), mm"
     )
+    link_expansion_per_c: Number | None = Field(
+        default=None,
+        ge=0.0,
+        lt=1e-4,
+        description="linear expansion of the links' material (1/K): the station's thermal "
+        "compensation of the robot model (None: not compensated)",
+    )
+    link_expansion_source: str = Field(
+        default="", description="where link_expansion_per_c comes from (material, handbook)"
+    )
+
+    @model_validator(mode="after")
+    def _expansion_sourced(self) -> RobotSection:
+        if self.link_expansion_per_c is not None and not self.link_expansion_source.strip():
+            raise ValueError("link_expansion_per_c needs its link_expansion_source")
+        return self
 
 
 class RobotModelConfig(StrictModel):
