@@ -74,8 +74,8 @@ class PoseCampaign:
 def identification_jacobian(
     model: RobotModel, Q_rad: np.ndarray, p_f_smr_mm: np.ndarray | tuple[float, float, float]
 ) -> np.ndarray:
-    """d p_b / d x for every pose: (N, 3, 9 + 6n), base at identity (mm per mm / per rad / per
-    µrad·N⁻¹·m⁻¹ of compliance).
+    """d p_b / d x for every pose: (N, 3, 9 + 10n), base at identity (mm per mm / per rad / per
+    µrad·N⁻¹·m⁻¹ of compliance / per rad of angle harmonic), in the identification's layout.
 
     Base and SMR columns are analytic; joint parameters by central differences of fk_batch.
     A base transform in front only rotates every 3-row block, which leaves the singular values
@@ -85,7 +85,7 @@ def identification_jacobian(
     H = fk_batch(model, Q_rad)
     p = H[:, :3, :3] @ s + H[:, :3, 3]
     N, n = len(p), model.n_joints
-    J = np.zeros((N, 3, 9 + 6 * n))
+    J = np.zeros((N, 3, 9 + 10 * n))
     J[:, :, 0:3] = np.eye(3)
     for k in range(3):
         J[:, :, 3 + k] = np.cross(np.eye(3)[k], p)
@@ -106,6 +106,14 @@ def identification_jacobian(
             Hd = fk_batch(model.replace(compliance_rad_per_nm=c), Q_rad)
             cols.append(Hd[:, :3, :3] @ s + Hd[:, :3, 3])
         J[:, :, 9 + 5 * n + i] = (cols[0] - cols[1]) / (2 * _FD_STEP)
+        for k in range(4):
+            cols = []
+            for sign in (1.0, -1.0):
+                h = np.array(model.harmonics_rad, dtype=float)
+                h[i, k] += sign * _FD_STEP
+                Hd = fk_batch(model.replace(harmonics_rad=h), Q_rad)
+                cols.append(Hd[:, :3, :3] @ s + Hd[:, :3, 3])
+            J[:, :, 9 + 6 * n + 4 * i + k] = (cols[0] - cols[1]) / (2 * _FD_STEP)
     return J
 
 

@@ -5,7 +5,8 @@ Link i: `A_i = Rz(q_i + theta_offset_i) · M_i` with the constant part
 
 Gravity compliance: a model with non-zero `compliance_rad_per_nm` is evaluated at the deflected
 joints q + Δq, Δq_i = c_i · τ_i(q), where τ_i is the gravity torque (N·m) of links i..n about
-joint i's axis from the nominal mass model, on the rigid chain at q, base z up.
+joint i's axis from the nominal mass model, on the rigid chain at q, base z up. A model with
+joint-angle harmonics is evaluated at q + h(q) (`RobotModel.harmonic_joints`), deflected there.
 """
 
 from __future__ import annotations
@@ -99,8 +100,11 @@ def gravity_torques_nm(model: RobotModel, Q_rad: np.ndarray) -> np.ndarray:
 
 
 def deflected_joints(model: RobotModel, Q_rad: np.ndarray) -> np.ndarray:
-    """The joints the chain is at under gravity: Q + c ⊙ τ(Q) (Q itself for a rigid model)."""
+    """The joints the chain is at: with the angle harmonics Q' = Q + h(Q), under gravity
+    Q' + c ⊙ τ(Q') (Q itself for a rigid model without harmonics)."""
     Q = check_joint_batch(model, Q_rad)
+    if model.harmonic:
+        Q = model.harmonic_joints(Q)
     if not model.compliant:
         return Q
     return Q + model.compliance_rad_per_nm * gravity_torques_nm(model, Q)

@@ -12,7 +12,12 @@ flange (3). H_0 comes from a rigid registration of the nominal prediction. For t
 model marks `identify_compliance`, also the joint's gravity compliance c_i (µrad per N·m): the
 chain is evaluated at q_i + c_i · τ_i(q) with τ from the model's nominal mass model on the
 corrected chain (`station.kinematics.dh.gravity_torques_nm`), exactly as the identified model's
-FK evaluates it, so the identified model bends as the robot does.
+FK evaluates it, so the identified model bends as the robot does. For the joints the model
+marks `identify_harmonics`, also the four angle harmonics of the joint (c1, s1, c2, s2: the
+link angle is q_i + c1 cos q_i + s1 sin q_i + c2 cos 2q_i + s2 sin 2q_i, the gravity deflection
+taken there): their Jacobian columns are the joint angle's times cos q_i, sin q_i, cos 2q_i,
+sin 2q_i, a model class the station may choose per joint (all 24 structurally identifiable on
+a 6R arm with the SMR off the flange axis).
 
 Redundant parameters (exact, structural) are found from the column-normalised identification
 Jacobian at the nominal model over a fixed set of generic poses: parameters are taken in a
@@ -51,12 +56,19 @@ _JOINT = ("theta_offset_deg", "d_mm", "a_mm", "alpha_deg", "beta_deg")
 # Per joint parameter: (factor kind, local axis 0/1/2 = x/y/z); order as applied in the link.
 _JOINT_FACTORS = (("rot", 2), ("trans", 2), ("trans", 0), ("rot", 0), ("rot", 1))
 _BASE_FACTORS = (("trans", 0), ("trans", 1), ("trans", 2), ("rot", 0), ("rot", 1), ("rot", 2))
+# Per joint angle harmonic (c1, s1, c2, s2 of RobotModel.harmonics_rad): its basis function.
+_HARMONICS = ("harmonic_cos1_deg", "harmonic_sin1_deg", "harmonic_cos2_deg", "harmonic_sin2_deg")
+
+
+def _harmonic_basis(Q: np.ndarray) -> np.ndarray:
+    """cos q, sin q, cos 2q, sin 2q per pose and joint: (N, n, 4)."""
+    return np.stack([np.cos(Q), np.sin(Q), np.cos(2 * Q), np.sin(2 * Q)], axis=-1)
 
 
 @dataclass(frozen=True)
 class _Layout:
-    """Names and kinds of the full parameter vector: base (6), SMR (3), 5 per joint, then one
-    compliance per joint (µrad per N·m)."""
+    """Names and kinds of the full parameter vector: base (6), SMR (3), 5 per joint, one
+    compliance per joint (µrad per N·m), then 4 angle harmonics per joint (rad)."""
 
     names: tuple[str, ...]
     is_angle: np.ndarray
@@ -66,6 +78,7 @@ class _Layout:
         names = [f"base.{b}" for b in _BASE] + [f"smr.{s}" for s in _SMR]
         names += [f"{j}.{p}" for j in model.joint_names for p in _JOINT]
         names += [f"{j}.compliance_urad_per_nm" for j in model.joint_names]
+        names += [f"{j}.{h}" for j in model.joint_names for h in _HARMONICS]
         return cls(tuple(names), np.array([n.endswith("_deg") for n in names]))
 
     @staticmethod
@@ -76,6 +89,10 @@ class _Layout:
     def compliance_index(n_joints: int, i: int) -> int:
         return 9 + 5 * n_joints + i
 
+    @staticmethod
+    def harmonic_index(n_joints: int, i: int, k: int) -> int:
+        return 9 + 6 * n_joints + 4 * i + k
+
 
 def _dh_deltas(model: RobotModel, x: np.ndarray) -> np.ndarray:
     """The per-joint DH corrections of x, (n, 5)."""
@@ -84,7 +101,14 @@ def _dh_deltas(model: RobotModel, x: np.ndarray) -> np.ndarray:
 
 def _compliance(model: RobotModel, x: np.ndarray) -> np.ndarray:
     """Joint compliances (rad per N·m) of the model corrected by x."""
-    return model.compliance_rad_per_nm + 1e-6 * x[9 + 5 * model.n_joints :]
+    n = model.n_joints
+    return model.compliance_rad_per_nm + 1e-6 * x[9 + 5 * n : 9 + 6 * n]
+
+
+def _harmonics(model: RobotModel, x: np.ndarray) -> np.ndarray:
+    """Joint-angle harmonic amplitudes (n, 4; rad) of the model corrected by x."""
+    n = model.n_joints
+    return model.harmonics_rad + x[9 + 6 * n : 9 + 10 * n].reshape(n, 4)
 
 
 def _dh_vector(model: RobotModel) -> np.ndarray:
@@ -128,10 +152,13 @@ def _chain(
     for k, (kind, axis) in enumerate(_BASE_FACTORS):
         apply(kind, axis, x[k], k)
     dh = _dh_vector(model) + _dh_deltas(model, x)
-    # gravity torques (N·m) of the nominal mass model on the corrected rigid chain at Q: what the
-    # identified model's FK will use (their change with x is left out of the Jacobian)
-    tau = gravity_torques_nm(_apply_deltas(model, x, model.description), Q)
-    q = Q + _compliance(model, x) * tau
+    # the joints with their angle harmonics, then the gravity torques (N·m) of the nominal mass
+    # model on the corrected rigid chain there: what the identified model's FK will use (the
+    # torques' change with x is left out of the Jacobian)
+    basis = _harmonic_basis(Q)
+    Qh = Q + np.einsum("nik,ik->ni", basis, _harmonics(model, x))
+    tau = gravity_torques_nm(_apply_deltas(model, x, model.description, harmonics=False), Qh)
+    q = Qh + _compliance(model, x) * tau
     for i in range(model.n_joints):
         for k, (kind, axis) in enumerate(_JOINT_FACTORS):
             value = dh[i, k] + q[:, i] if k == 0 else dh[i, k]
@@ -148,6 +175,10 @@ def _chain(
         J[:, :, _Layout.compliance_index(model.n_joints, i)] = (
             J[:, :, _Layout.joint_index(i, 0)] * 1e-6 * tau[:, i, None]
         )
+        for k in range(4):  # d p / d h_ik = d p / d q_i · basis_k(q_i)
+            J[:, :, _Layout.harmonic_index(model.n_joints, i, k)] = (
+                J[:, :, _Layout.joint_index(i, 0)] * basis[:, i, k, None]
+            )
     return p, J
 
 
@@ -218,6 +249,15 @@ def select_parameters(model: RobotModel) -> tuple[list[int], list[FixedParameter
             held = 1e6 * model.compliance_rad_per_nm[i]
             reason = "identify_compliance is off for this joint"
             fixed.append(FixedParameter(layout.names[idx], f"{reason} (held at {held:g})"))
+    for i in range(model.n_joints):
+        for k in range(4):
+            idx = _Layout.harmonic_index(model.n_joints, i, k)
+            if model.identify_harmonics[i]:
+                candidates.append(idx)
+            else:
+                held = np.degrees(model.harmonics_rad[i, k])
+                reason = "identify_harmonics is off for this joint"
+                fixed.append(FixedParameter(layout.names[idx], f"{reason} (held at {held:g}°)"))
     x = np.zeros(len(layout.names))
     x[6:9] = _STRUCTURAL_SMR_MM
     _, J = _chain(model, np.eye(4), x, _generic_poses(model, _STRUCTURAL_POSES), True)
@@ -419,7 +459,11 @@ def _distances(
     return float(np.sqrt(np.mean(d**2))), float(d.max())
 
 
-def _apply_deltas(model: RobotModel, x: np.ndarray, description: str) -> RobotModel:
+def _apply_deltas(
+    model: RobotModel, x: np.ndarray, description: str, harmonics: bool = True
+) -> RobotModel:
+    """The model corrected by x; `harmonics` False: without any angle harmonics (the rigid
+    chain the gravity torques are taken on, at joints that already carry them)."""
     dh = _dh_vector(model) + _dh_deltas(model, x)
     return model.replace(
         theta_offset_rad=dh[:, 0],
@@ -428,6 +472,7 @@ def _apply_deltas(model: RobotModel, x: np.ndarray, description: str) -> RobotMo
         alpha_rad=dh[:, 3],
         beta_rad=dh[:, 4],
         compliance_rad_per_nm=_compliance(model, x),
+        harmonics_rad=_harmonics(model, x) if harmonics else np.zeros((model.n_joints, 4)),
         description=description,
     )
 
@@ -490,9 +535,10 @@ def identify(
 
     H_t_b = _base_transform(H_0, x)
     offset = np.zeros(len(x0))
-    n5 = 9 + 5 * model.n_joints
+    n5, n6 = 9 + 5 * model.n_joints, 9 + 6 * model.n_joints
     offset[9:n5] = _dh_vector(model).reshape(-1)
-    offset[n5:] = 1e6 * model.compliance_rad_per_nm
+    offset[n5:n6] = 1e6 * model.compliance_rad_per_nm
+    offset[n6:] = model.harmonics_rad.reshape(-1)
     start, value = x0 + offset, x + offset
     estimated = []
     for j, idx in enumerate(free):

@@ -4,8 +4,9 @@ The Pinocchio model has one revolute-Z joint per DH row. Joint k's placement in 
 `M_{k-1} · Rz(theta_offset_k)` (M_0 = identity), so the joint variable is the model joint angle
 q_k and the theta offsets are folded into the placements; the `flange` frame sits on the last
 joint at M_n. Lengths stay in mm, so Pinocchio's translations and linear velocities are in mm.
-A compliant model's FK is taken at its deflected joints (`dh.deflected_joints`); its Jacobian is
-the rigid chain's (the deflection changes it by parts in 10⁴).
+A compliant model's FK, and one with joint-angle harmonics, is taken at its deflected joints
+(`dh.deflected_joints`); its Jacobian is the rigid chain's (the deflection changes it by parts
+in 10⁴, the harmonics, a few thousandths of a degree, by parts in 10⁴ too).
 """
 
 from __future__ import annotations
@@ -63,7 +64,7 @@ class RobotKinematics:
         q = np.asarray(q_rad, dtype=float)
         if q.shape != (self._n,):
             self.model.check_joints(q_rad)  # raises with the details
-        if self.model.compliant:
+        if self.model.compliant or self.model.harmonic:
             q = deflected_joints(self.model, q[None])[0]
         pin.forwardKinematics(self.pin_model, self._data, q)
         return pin.updateFramePlacement(self.pin_model, self._data, self._flange_id).homogeneous

@@ -18,6 +18,12 @@ of link i and its centre of mass in frame i (from the manufacturer's data and th
 drawings); they give the gravity torque τ_i(q) about each joint (base z up). A joint with
 `compliance_urad_per_nm` c_i deflects by Δq_i = c_i · τ_i(q) (µrad per N·m); the kinematic
 identification estimates c_i for the joints marked `identify_compliance`.
+
+Joint-angle harmonics (optional, zero by default): the link angle is
+`q_i + h_i(q_i)` with `h_i = c1 cos q_i + s1 sin q_i + c2 cos 2q_i + s2 sin 2q_i`, the once- and
+twice-per-revolution transmission error of the joint's gear and encoder eccentricity;
+`harmonics_deg = [c1, s1, c2, s2]`, identified for the joints marked `identify_harmonics`.
+The gravity deflection is taken at q + h(q).
 """
 
 from __future__ import annotations
@@ -51,6 +57,8 @@ class JointConfig(StrictModel):
     com_mm: tuple[Number, Number, Number] = (0.0, 0.0, 0.0)
     compliance_urad_per_nm: Number = 0.0
     identify_compliance: bool = False
+    harmonics_deg: tuple[Number, Number, Number, Number] = (0.0, 0.0, 0.0, 0.0)
+    identify_harmonics: bool = False
 
     @model_validator(mode="after")
     def _limits_ordered(self) -> JointConfig:

@@ -49,6 +49,9 @@ class RobotModel:
     Gravity compliance: `link_mass_kg` (n,) and `link_com_mm` (n, 3, in frame i) are the nominal
     mass model, `compliance_rad_per_nm` (n,) the joints' compliance (zero: rigid), and
     `identify_compliance` (n,) the joints whose compliance the identification estimates.
+    Joint-angle harmonics: `harmonics_rad` (n, 4) the amplitudes (c1, s1, c2, s2) of
+    h_i(q) = c1 cos q + s1 sin q + c2 cos 2q + s2 sin 2q added to each joint angle (zero: none),
+    `identify_harmonics` (n,) the joints whose harmonics the identification estimates.
     """
 
     name: str
@@ -68,11 +71,24 @@ class RobotModel:
     link_com_mm: np.ndarray = None  # type: ignore[assignment]  # None: zeros (__post_init__)
     compliance_rad_per_nm: np.ndarray = None  # type: ignore[assignment]  # None: zeros (__post_init__)
     identify_compliance: tuple[bool, ...] = ()
+    harmonics_rad: np.ndarray = None  # type: ignore[assignment]  # None: zeros (__post_init__)
+    identify_harmonics: tuple[bool, ...] = ()
 
     def __post_init__(self) -> None:
         n = len(self.joint_names)
         if n < 1:
             raise KinematicsError(f"robot {self.name}: needs at least one joint")
+        h = np.zeros((n, 4)) if self.harmonics_rad is None else np.array(self.harmonics_rad, float)
+        if h.shape != (n, 4) or not np.all(np.isfinite(h)):
+            raise KinematicsError(
+                f"robot {self.name}: harmonics_rad: expected {n}×4 finite numbers"
+            )
+        h.setflags(write=False)
+        object.__setattr__(self, "harmonics_rad", h)
+        hflags = tuple(bool(v) for v in self.identify_harmonics) or (False,) * n
+        if len(hflags) != n:
+            raise KinematicsError(f"robot {self.name}: identify_harmonics: expected {n} flags")
+        object.__setattr__(self, "identify_harmonics", hflags)
         for field in ("link_mass_kg", "compliance_rad_per_nm"):
             if getattr(self, field) is None:
                 object.__setattr__(self, field, np.zeros(n))
@@ -103,6 +119,7 @@ class RobotModel:
             H.setflags(write=False)
             object.__setattr__(self, "H_f_tool", H)
         object.__setattr__(self, "_compliant", bool(np.any(self.compliance_rad_per_nm)))
+        object.__setattr__(self, "_harmonic", bool(np.any(self.harmonics_rad)))
 
     @property
     def n_joints(self) -> int:
@@ -112,6 +129,21 @@ class RobotModel:
     def compliant(self) -> bool:
         """True when some joint deflects under gravity (non-zero compliance)."""
         return self._compliant  # type: ignore[attr-defined]  # set in __post_init__
+
+    @property
+    def harmonic(self) -> bool:
+        """True when some joint has a non-zero angle harmonic."""
+        return self._harmonic  # type: ignore[attr-defined]  # set in __post_init__
+
+    def harmonic_joints(self, Q_rad: np.ndarray) -> np.ndarray:
+        """Q + h(Q): the joints (…, n, rad) with each joint's angle harmonics added."""
+        Q = np.asarray(Q_rad, dtype=float)
+        h = self.harmonics_rad
+        return (
+            Q
+            + (h[:, 0] * np.cos(Q) + h[:, 1] * np.sin(Q) + h[:, 2] * np.cos(2 * Q))
+            + h[:, 3] * np.sin(2 * Q)
+        )
 
     @property
     def tool(self) -> np.ndarray:
@@ -176,6 +208,8 @@ class RobotModel:
             link_com_mm=np.array([j.com_mm for j in joints], dtype=float),
             compliance_rad_per_nm=1e-6 * col("compliance_urad_per_nm"),
             identify_compliance=tuple(j.identify_compliance for j in joints),
+            harmonics_rad=np.radians([j.harmonics_deg for j in joints]),
+            identify_harmonics=tuple(j.identify_harmonics for j in joints),
         )
 
     def to_config(self) -> RobotModelConfig:
@@ -198,6 +232,11 @@ class RobotModel:
                 ),
                 compliance_urad_per_nm=float(1e6 * self.compliance_rad_per_nm[i]),
                 identify_compliance=self.identify_compliance[i],
+                harmonics_deg=cast(
+                    tuple[float, float, float, float],
+                    tuple(float(v) for v in np.degrees(self.harmonics_rad[i])),
+                ),
+                identify_harmonics=self.identify_harmonics[i],
             )
             for i in range(self.n_joints)
         ]

@@ -57,7 +57,7 @@ def test_jacobian_columns_match_finite_differences(nominal: RobotModel) -> None:
     Q40 = np.random.default_rng(1).uniform(-2.0, 2.0, (40, 6))
     J40 = identification_jacobian(nominal, Q40, SMR_MM).reshape(-1, J.shape[-1])
     assert np.linalg.matrix_rank(J40[:, free] / np.linalg.norm(J40[:, free], axis=0)) == len(free)
-    assert Jf.shape == (15, 45)
+    assert Jf.shape == (15, 69)  # 9 + 10 per joint (5 DH, compliance, 4 harmonics)
 
 
 def test_campaign_poses_lie_in_the_box_and_condition_well(nominal: RobotModel) -> None:

@@ -144,9 +144,12 @@ def test_redundant_parameters_are_detected_fixed_and_reported(nominal: RobotMode
     assert {f"{j}.beta_deg" for j in "SURBT"} <= set(reasons)
     for j in "SRBT":
         assert reasons[f"{j}.compliance_urad_per_nm"].startswith("identify_compliance is off")
-    # base, SMR, 5 per joint, 1 compliance per joint
-    assert len(reasons) == 16
-    assert len(free) + len(reasons) == 9 + 5 * 6 + 6
+    for j in "SLURBT":
+        for h in ("cos1", "sin1", "cos2", "sin2"):
+            assert reasons[f"{j}.harmonic_{h}_deg"].startswith("identify_harmonics is off")
+    # base, SMR, 5 per joint, 1 compliance and 4 angle harmonics per joint
+    assert len(reasons) == 16 + 24
+    assert len(free) + len(reasons) == 9 + 5 * 6 + 6 + 4 * 6
 
     truth = with_dh_errors(nominal, seed=13)
     Q = poses(nominal, 40, 9)
