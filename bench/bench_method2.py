@@ -47,7 +47,7 @@ stays).
 
 Run: .venv/bin/python -m bench.bench_method2 [--robot r1] [--repeats 3] [--campaign-poses 100]
      [--placements 3] [--axxb-poses 12] [--board-views 15] [--board-repeats 1]
-     [--world config/sim/world.toml] [--json PATH]
+     [--world config/sim/world.toml] [--identify-harmonics] [--json PATH]
 """
 
 from __future__ import annotations
@@ -98,6 +98,10 @@ async def calibrate(st: BenchStation, method: str, robot: str, args) -> dict[str
         }
     )
     cell = dataclasses.replace(st.station.cell, calibration_postures=cp)
+    if method == "kinematic_compensated" and args.identify_harmonics:
+        model = cell.models[robot]
+        fit = model.replace(identify_harmonics=(True,) * model.n_joints)
+        cell = dataclasses.replace(cell, models={**cell.models, robot: fit})
     record, _seconds = await st.calibrate(method, [robot], cell)
     return record
 
@@ -372,6 +376,12 @@ def main() -> None:
     )
     p.add_argument(
         "--world", type=Path, default=ROOT / "config/sim/world.toml", help="world file (truth)"
+    )
+    p.add_argument(
+        "--identify-harmonics",
+        action="store_true",
+        help="2c also identifies every joint's angle harmonics (the model class of "
+        "station.kinematics.identification; default: as the robot model file marks)",
     )
     args = p.parse_args()
     logging.basicConfig(level=logging.WARNING)
