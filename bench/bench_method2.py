@@ -398,8 +398,10 @@ def main() -> None:
     figures["axxb_board_runs"] = min(args.board_repeats, args.repeats)
     best = best_method(figures, "axxb")
     figures["handeye_cv2_best_error_mm"] = figures[f"axxb_{best}_error_mm"]
-    best_board = best_method(figures, "axxb_board")
-    figures["handeye_cv2_board_best_error_mm"] = figures[f"axxb_board_{best_board}_error_mm"]
+    best_board = None  # --board-repeats 0: no board views, no board figures
+    if args.board_repeats > 0:
+        best_board = best_method(figures, "axxb_board")
+        figures["handeye_cv2_board_best_error_mm"] = figures[f"axxb_board_{best_board}_error_mm"]
     figures["method2c_feature_error_max_worst_run_mm"] = max(
         r["method2c_feature_error_max_mm"] for r in runs
     )

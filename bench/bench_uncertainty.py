@@ -1,7 +1,8 @@
 """Coverage of the per-feature U95 on the simulated station: the actual error inside U95?
 
 Run: .venv/bin/python -m bench.bench_uncertainty [--bodies 3] [--calibrations 1]
-     [--world config/sim/world.toml] [--methods posture,kinematic_compensated] [--json PATH]
+     [--world config/sim/world.toml] [--methods posture,kinematic_compensated]
+     [--identify-harmonics] [--json PATH]
 
 Per method (1 = "posture", 2c = "kinematic_compensated"), `--calibrations` times: every robot
 calibrated through the real drivers (bench/harness.py), then `--bodies` bodies measured by the
@@ -43,6 +44,7 @@ difference of two stops, calibration and measurement: √(2 · mean trace)),
 from __future__ import annotations
 
 import asyncio
+import dataclasses
 import logging
 import time
 from pathlib import Path
@@ -61,14 +63,23 @@ KEYS = {"posture": "method1", "kinematic_compensated": "method2c"}
 ROBOT_DRAWS = 200
 
 
-async def run_method(method: str, bodies: int, calibrations: int, world: Path) -> dict[str, float]:
+async def run_method(
+    method: str, bodies: int, calibrations: int, world: Path, harmonics: bool = False
+) -> dict[str, float]:
     key = KEYS[method]
     async with BenchStation(time_scale=0.001, bodies=bodies * calibrations, world=world) as st:
         robots = [r.name for r in st.config.robots]
+        cell = None
+        if harmonics and method == "kinematic_compensated":  # the harmonic model class
+            models = {
+                r: m.replace(identify_harmonics=(True,) * m.n_joints)
+                for r, m in st.station.cell.models.items()
+            }
+            cell = dataclasses.replace(st.station.cell, models=models)
         errors, U, kinds, u_cal, u_sen, ms, ms_later, per_cal = [], [], [], [], [], [], [], []
         cycle = 0
         for _ in range(calibrations):
-            await st.calibrate(method, robots)  # fresh instrument and robot noise each time
+            await st.calibrate(method, robots, cell)  # fresh instrument and robot noise each time
             setups = st.setups()  # one setup per robot for all its bodies, as the daemon's
             st.setups = lambda robots=None, s=setups: s  # type: ignore[method-assign]
             e_cal, u_cal_run = [], []
@@ -206,10 +217,12 @@ def check_robot(world_file: Path) -> dict[str, float]:
     }
 
 
-async def run(bodies: int, calibrations: int, methods: list[str], world: Path) -> dict[str, float]:
+async def run(
+    bodies: int, calibrations: int, methods: list[str], world: Path, harmonics: bool = False
+) -> dict[str, float]:
     out: dict[str, float] = {"bodies": float(bodies), "calibrations": float(calibrations)}
     for method in methods:
-        out |= await run_method(method, bodies, calibrations, world)
+        out |= await run_method(method, bodies, calibrations, world, harmonics)
     return out
 
 
@@ -229,6 +242,11 @@ def main() -> None:
         help="only: method 1's robot term against the world's joint noise (no station)",
     )
     p.add_argument("--world", type=Path, default=ROOT / "config/sim/world.toml", help="world file")
+    p.add_argument(
+        "--identify-harmonics",
+        action="store_true",
+        help="2c also identifies every joint's angle harmonics (in the covariance too)",
+    )
     args = p.parse_args()
     methods = [m.strip() for m in args.methods.split(",") if m.strip()]
     unknown = [m for m in methods if m not in KEYS]
@@ -242,7 +260,9 @@ def main() -> None:
     elif args.check_sensor_on_target:
         figures = asyncio.run(check_sensor_on_target(args.world))
     else:
-        figures = asyncio.run(run(args.bodies, args.calibrations, methods, args.world))
+        figures = asyncio.run(
+            run(args.bodies, args.calibrations, methods, args.world, args.identify_harmonics)
+        )
     report("bench_uncertainty (simulated station, real drivers)", figures, args.json)
 
 
