@@ -47,7 +47,7 @@ stays).
 
 Run: .venv/bin/python -m bench.bench_method2 [--robot r1] [--repeats 3] [--campaign-poses 100]
      [--placements 3] [--axxb-poses 12] [--board-views 15] [--board-repeats 1]
-     [--world config/sim/world.toml] [--identify-harmonics] [--json PATH]
+     [--world config/sim/world.toml] [--identify-harmonics S,L,U] [--json PATH]
 """
 
 from __future__ import annotations
@@ -100,7 +100,8 @@ async def calibrate(st: BenchStation, method: str, robot: str, args) -> dict[str
     cell = dataclasses.replace(st.station.cell, calibration_postures=cp)
     if method == "kinematic_compensated" and args.identify_harmonics:
         model = cell.models[robot]
-        fit = model.replace(identify_harmonics=(True,) * model.n_joints)
+        joints = args.identify_harmonics.split(",")
+        fit = model.replace(identify_harmonics=tuple(j in joints for j in model.joint_names))
         cell = dataclasses.replace(cell, models={**cell.models, robot: fit})
     record, _seconds = await st.calibrate(method, [robot], cell)
     return record
@@ -379,9 +380,10 @@ def main() -> None:
     )
     p.add_argument(
         "--identify-harmonics",
-        action="store_true",
-        help="2c also identifies every joint's angle harmonics (the model class of "
-        "station.kinematics.identification; default: as the robot model file marks)",
+        default="",
+        metavar="JOINTS",
+        help="2c also identifies the angle harmonics of these joints, e.g. S,L,U,R,B,T (the "
+        "model class of station.kinematics.identification; default: as the model file marks)",
     )
     args = p.parse_args()
     logging.basicConfig(level=logging.WARNING)

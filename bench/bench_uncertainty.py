@@ -2,7 +2,7 @@
 
 Run: .venv/bin/python -m bench.bench_uncertainty [--bodies 3] [--calibrations 1]
      [--world config/sim/world.toml] [--methods posture,kinematic_compensated]
-     [--identify-harmonics] [--json PATH]
+     [--identify-harmonics S,L,U] [--json PATH]
 
 Per method (1 = "posture", 2c = "kinematic_compensated"), `--calibrations` times: every robot
 calibrated through the real drivers (bench/harness.py), then `--bodies` bodies measured by the
@@ -64,15 +64,16 @@ ROBOT_DRAWS = 200
 
 
 async def run_method(
-    method: str, bodies: int, calibrations: int, world: Path, harmonics: bool = False
+    method: str, bodies: int, calibrations: int, world: Path, harmonics: str = ""
 ) -> dict[str, float]:
     key = KEYS[method]
     async with BenchStation(time_scale=0.001, bodies=bodies * calibrations, world=world) as st:
         robots = [r.name for r in st.config.robots]
         cell = None
         if harmonics and method == "kinematic_compensated":  # the harmonic model class
+            joints = harmonics.split(",")
             models = {
-                r: m.replace(identify_harmonics=(True,) * m.n_joints)
+                r: m.replace(identify_harmonics=tuple(j in joints for j in m.joint_names))
                 for r, m in st.station.cell.models.items()
             }
             cell = dataclasses.replace(st.station.cell, models=models)
@@ -218,7 +219,7 @@ def check_robot(world_file: Path) -> dict[str, float]:
 
 
 async def run(
-    bodies: int, calibrations: int, methods: list[str], world: Path, harmonics: bool = False
+    bodies: int, calibrations: int, methods: list[str], world: Path, harmonics: str = ""
 ) -> dict[str, float]:
     out: dict[str, float] = {"bodies": float(bodies), "calibrations": float(calibrations)}
     for method in methods:
@@ -244,8 +245,9 @@ def main() -> None:
     p.add_argument("--world", type=Path, default=ROOT / "config/sim/world.toml", help="world file")
     p.add_argument(
         "--identify-harmonics",
-        action="store_true",
-        help="2c also identifies every joint's angle harmonics (in the covariance too)",
+        default="",
+        metavar="JOINTS",
+        help="2c also identifies these joints' angle harmonics, e.g. S,L,U (in its covariance)",
     )
     args = p.parse_args()
     methods = [m.strip() for m in args.methods.split(",") if m.strip()]
