@@ -47,7 +47,7 @@ stays).
 
 Run: .venv/bin/python -m bench.bench_method2 [--robot r1] [--repeats 3] [--campaign-poses 100]
      [--placements 3] [--axxb-poses 12] [--board-views 15] [--board-repeats 1]
-     [--world config/sim/world.toml] [--json PATH]
+     [--world config/sim/world.toml] [--identify-harmonics S,L,U] [--json PATH]
 """
 
 from __future__ import annotations
@@ -98,6 +98,11 @@ async def calibrate(st: BenchStation, method: str, robot: str, args) -> dict[str
         }
     )
     cell = dataclasses.replace(st.station.cell, calibration_postures=cp)
+    if method == "kinematic_compensated" and args.identify_harmonics:
+        model = cell.models[robot]
+        joints = args.identify_harmonics.split(",")
+        fit = model.replace(identify_harmonics=tuple(j in joints for j in model.joint_names))
+        cell = dataclasses.replace(cell, models={**cell.models, robot: fit})
     record, _seconds = await st.calibrate(method, [robot], cell)
     return record
 
@@ -373,6 +378,13 @@ def main() -> None:
     p.add_argument(
         "--world", type=Path, default=ROOT / "config/sim/world.toml", help="world file (truth)"
     )
+    p.add_argument(
+        "--identify-harmonics",
+        default="",
+        metavar="JOINTS",
+        help="2c also identifies the angle harmonics of these joints, e.g. S,L,U,R,B,T (the "
+        "model class of station.kinematics.identification; default: as the model file marks)",
+    )
     args = p.parse_args()
     logging.basicConfig(level=logging.WARNING)
     logging.getLogger("can.interfaces.socketcand").setLevel(logging.ERROR)
@@ -388,8 +400,10 @@ def main() -> None:
     figures["axxb_board_runs"] = min(args.board_repeats, args.repeats)
     best = best_method(figures, "axxb")
     figures["handeye_cv2_best_error_mm"] = figures[f"axxb_{best}_error_mm"]
-    best_board = best_method(figures, "axxb_board")
-    figures["handeye_cv2_board_best_error_mm"] = figures[f"axxb_board_{best_board}_error_mm"]
+    best_board = None  # --board-repeats 0: no board views, no board figures
+    if args.board_repeats > 0:
+        best_board = best_method(figures, "axxb_board")
+        figures["handeye_cv2_board_best_error_mm"] = figures[f"axxb_board_{best_board}_error_mm"]
     figures["method2c_feature_error_max_worst_run_mm"] = max(
         r["method2c_feature_error_max_mm"] for r in runs
     )
