@@ -4,7 +4,8 @@
 the simulated body type: 69 features (holes and surface points) over both sides, front and rear,
 split over the four robots, with the paper's features 7, 62 and 66 at the CMM coordinates of its
 tables 4-5. Deterministic (fixed seed), so the committed file can be regenerated and compared.
-Postures are made from this list by `sim_devices.postures` (IK on the nominal robot model).
+Postures are made from this list by `station.tools.offline_programming` (IK on the nominal
+robot model).
 
 Body frame W: x from the front of the body to the rear, y to the right, z up (mm).
 """

@@ -163,7 +163,7 @@ class RobotTruth(StrictModel):
     name: str
     model_file: str = Field(
         description="nominal robot model the integrator's offline programs use "
-        "(sim_devices/postures.py); the truth reads robot_build instead"
+        "(station/tools/offline_programming.py); the truth reads robot_build instead"
     )
     H_w_b_design: PoseConfig
     H_w_b_error: PoseConfig

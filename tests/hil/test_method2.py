@@ -34,8 +34,6 @@ from drivers.can_joints.interface import settled_joints
 from drivers.errors import DeviceTimeout
 from sim_devices.cell import SimCell
 from sim_devices.operator import SimOperator
-from sim_devices.postures import make_calibration_programs, make_programs
-from sim_devices.world_config import load_world_config
 from station.assembly import Station
 from station.calibration.cell import NEST_SHOTS, CellData
 from station.calibration.errors import CalibrationError
@@ -57,6 +55,8 @@ from station.geometry import invert, pose_difference, transform_points
 from station.hmi.pictures import OUT as PICTURES
 from station.kinematics import fk_batch
 from station.kinematics.robot_model import load_robot_model
+from station.tools.cell_layout import load_cell_layout
+from station.tools.offline_programming import make_calibration_programs, make_programs
 from tests.hil.conftest import CONFIG, WORLD
 
 CP_FILE = CONFIG / "calibration_postures.toml"
@@ -227,7 +227,7 @@ def test_kinematic_methods_refuse_a_cell_without_calibration_postures(offline_st
 
 
 def test_calibration_postures_in_the_programs_file_are_what_the_generator_makes():
-    world = load_world_config(WORLD)
+    world = load_cell_layout(WORLD)
     rows = make_calibration_programs(world, WORLD.parent, make_programs(world, WORLD.parent))
     stored = read_toml(WORLD.parent / "programs.toml")["calibration_postures"]
     assert [(r["robot"], r["posture"]) for r in rows] == [

@@ -5,7 +5,11 @@ under `if TYPE_CHECKING:` and inside functions):
 - the station core (station/ but daemon, cli, tools, demo) imports neither station.daemon
   nor station.cli: the daemon and the CLI are built on the core, never the other way;
 - nothing in station/ or drivers/ imports sim_devices (real or simulated is chosen by config);
-- sim_devices import no drivers (the simulated devices speak the wire protocols themselves).
+- sim_devices import no drivers (the simulated devices speak the wire protocols themselves);
+- sim_devices never import the code the sim checks: nothing of station.kinematics (the truth
+  robot has its own kinematics; offline programming is station/tools/offline_programming.py),
+  and of station.vision and station.calibration only the file schemas and messages listed in
+  SIM_READS (each with its reason), never a projection, estimator or calibration step.
 """
 
 from __future__ import annotations
@@ -24,6 +28,19 @@ NOT_CORE = (
     "station/tools/",
     "station/demo.py",
 )
+
+
+CHECKED_CODE = ("station.kinematics", "station.vision", "station.calibration")
+# (sim file, station module) still imported, 2026-12-16: config readers and a message type, not
+# the estimators. camera_render/world read the sensor file through the station's schema (issue 14
+# item 3 asks the renderer for its own; s3-sensorcal's area); world reads the artefact
+# certificate; operator takes the station's operator prompts.
+SIM_READS = {
+    ("sim_devices/camera_render.py", "station.vision.sensor"),
+    ("sim_devices/world.py", "station.vision.sensor"),
+    ("sim_devices/world.py", "station.calibration.artefact_config"),
+    ("sim_devices/operator.py", "station.calibration.procedure"),
+}
 
 
 def imported_modules(source: str, package: str) -> set[str]:
@@ -82,6 +99,14 @@ def station_core() -> list[Path]:
 def test_layer(files: list[Path], forbidden: tuple[str, ...]) -> None:
     assert files, "no sources found"
     assert violations(files, forbidden) == []
+
+
+def test_the_sim_never_imports_the_code_it_checks() -> None:
+    files = sources("sim_devices")
+    assert files, "no sources found"
+    found = [tuple(v.split(": ")) for v in violations(files, CHECKED_CODE)]
+    assert [v for v in found if v not in SIM_READS] == []
+    assert not [v for v in found if v[1].startswith("station.kinematics")]
 
 
 def test_the_check_sees_imports_in_every_form() -> None:

@@ -7,7 +7,6 @@ import cv2
 import numpy as np
 import pytest
 
-from sim_devices.postures import PostureError, make_programs, program_for
 from sim_devices.sim_camera import SimLights
 from sim_devices.world import BeamBlocked, World, WorldError
 from sim_devices.world_config import load_world_config
@@ -26,7 +25,9 @@ from station.kinematics.ik import ik
 from station.kinematics.robot_model import load_robot_model
 from station.sensorcal.board import load_board
 from station.sensorcal.detect import detect_board
+from station.tools.cell_layout import load_cell_layout
 from station.tools.launch import switch_off_sensor_units
+from station.tools.offline_programming import PostureError, make_programs, program_for
 from station.vision.sensor import load_sensor_model
 
 CONFIG = Path(__file__).resolve().parents[2] / "config"
@@ -215,7 +216,7 @@ def test_rendered_hole_edge_matches_projection_of_the_true_hole(world):
 
 
 def test_programs_file_is_what_the_generator_makes():
-    rows = make_programs(load_world_config(WORLD), WORLD.parent)
+    rows = make_programs(load_cell_layout(WORLD), WORLD.parent)
     stored = programs()
     assert [r["feature"] for r in rows] == [s["feature"] for s in stored]
     for r, s in zip(rows, stored, strict=True):
@@ -223,7 +224,7 @@ def test_programs_file_is_what_the_generator_makes():
 
 
 def test_unreachable_feature_is_named():
-    world = load_world_config(WORLD)
+    world = load_cell_layout(WORLD)
     far = Feature(
         id=99,
         name="F099",

@@ -1,4 +1,4 @@
-"""Robot programs of the simulated cell: one measuring posture per feature, from IK, and the
+"""Offline programming of the cell: one measuring posture per feature, from IK, and the
 calibration postures of methods 2 and 2c.
 
 What an integrator does off line: from the layout drawing (nominal base poses, nominal rod and
@@ -7,6 +7,11 @@ feature sits on the laser cross at the standoff, looking along −normal, and so
 *nominal* model. The roll about the optical axis is free: the one whose solution stays farthest
 from the joint limits wins. The result is data (`config/sim/programs.toml`) that the simulated
 robot controllers load as their taught programs; an unreachable feature is an error naming it.
+
+It reads the world file only for the layout drawing (`station.tools.cell_layout`: the
+`*_design` poses, the calibration joints, the nominal model, sensor, feature, artefact and board
+files) and never a truth value; it lives on the station side because it runs the station's IK,
+campaign planning and sensor-view planning, which the simulator must never import.
 
 Calibration postures (table `calibration_postures`; the station's
 `config/calibration_postures.toml` says which numbers serve which step):
@@ -21,26 +26,30 @@ Calibration postures (table `calibration_postures`; the station's
   `plan_views` (station/sensorcal/planning.py), from the board's set-up drawing and the nominal
   rod and sensor mounting (robots without a bench board have none).
 
-    python -m sim_devices.postures --world config/sim/world.toml --out config/sim/programs.toml
+    python -m station.tools.offline_programming --world config/sim/world.toml \
+        --out config/sim/programs.toml
 """
 
 from __future__ import annotations
 
 import argparse
 from pathlib import Path
+from typing import cast
 
 import numpy as np
 
-from sim_devices.world_config import RobotTruth, WorldConfig, load_world_config
 from station.calibration.artefact_config import load_artefacts
 from station.calibration.campaign import plan_campaign
 from station.features import Feature, load_features
 from station.geometry import compose, invert, make_transform, plane_basis, rot_z, transform_points
-from station.kinematics import IKError, RobotKinematics, ik
+from station.kinematics.errors import IKError
+from station.kinematics.ik import ik
+from station.kinematics.kinematics import RobotKinematics
 from station.kinematics.robot_model import load_robot_model
 from station.sensorcal.board import CharucoSection, load_board
 from station.sensorcal.planning import plan_views
 from station.toml_out import toml_document
+from station.tools.cell_layout import CellLayout, RobotLayout, load_cell_layout
 from station.vision.sensor import load_sensor_model
 
 ROLLS_DEG = tuple(range(-180, 180, 30))
@@ -74,7 +83,7 @@ def sensor_pose_for(feature: Feature, p_s_cross_mm: np.ndarray, roll_rad: float)
     return make_transform(R[:3, :3], t)
 
 
-def program_for(robot: RobotTruth, features: list[Feature], base: Path) -> list[dict[str, object]]:
+def program_for(robot: RobotLayout, features: list[Feature], base: Path) -> list[dict[str, object]]:
     """Posture table of one robot: controller joint angles (deg) per posture number."""
     model = load_robot_model(base / robot.model_file)
     kin = RobotKinematics(model)
@@ -120,7 +129,7 @@ def program_for(robot: RobotTruth, features: list[Feature], base: Path) -> list[
     return rows
 
 
-def make_programs(world: WorldConfig, base: Path) -> list[dict[str, object]]:
+def make_programs(world: CellLayout, base: Path) -> list[dict[str, object]]:
     features = load_features(base / world.features_file)
     rows = []
     for robot in world.robots:
@@ -128,7 +137,7 @@ def make_programs(world: WorldConfig, base: Path) -> list[dict[str, object]]:
     return rows
 
 
-def make_reference_programs(world: WorldConfig, base: Path) -> list[dict[str, object]]:
+def make_reference_programs(world: CellLayout, base: Path) -> list[dict[str, object]]:
     """Per robot the drift-check posture (REFERENCE_POSTURE): its hole plate on the laser cross
     at the standoff, from the plate's drawing position (never its as-built one)."""
     rows = []
@@ -160,7 +169,7 @@ def _row(robot: str, posture: int, purpose: str, q_ctrl_deg: np.ndarray) -> dict
 
 
 def calibration_program_for(
-    robot: RobotTruth,
+    robot: RobotLayout,
     measuring: list[dict[str, object]],
     nest_g_mm: np.ndarray,
     base: Path,
@@ -175,7 +184,7 @@ def calibration_program_for(
             q = home.copy()
             q[joint] = a
             rows.append(_row(robot.name, first + k, f"joint{joint + 1}_sweep", q))
-    q_measuring = np.radians([m["joints_deg"] for m in measuring])
+    q_measuring = np.radians([cast(list[float], m["joints_deg"]) for m in measuring])
     H_f_g = compose(robot.H_f_k_design.H, make_transform(np.eye(3), TARGET_G_IN_KEY_MM))
     plan = plan_campaign(
         model,
@@ -191,7 +200,7 @@ def calibration_program_for(
 
 
 def sensor_view_program_for(
-    robot: RobotTruth, board: CharucoSection | None, base: Path
+    robot: RobotLayout, board: CharucoSection | None, base: Path
 ) -> list[dict[str, object]]:
     """The sensor-calibration views of one robot: H_w_s = board drawing · planned H_b_s, the
     flange by the nominal rod and sensor mounting, IK on the nominal model (controller, deg)."""
@@ -214,7 +223,7 @@ def sensor_view_program_for(
 
 
 def make_calibration_programs(
-    world: WorldConfig, base: Path, measuring: list[dict[str, object]]
+    world: CellLayout, base: Path, measuring: list[dict[str, object]]
 ) -> list[dict[str, object]]:
     """Calibration postures of every robot, given the measuring postures (`make_programs`)."""
     nest = np.array(load_artefacts(base / world.artefacts_file).target.nests_g_mm[CAMPAIGN_NEST])
@@ -227,17 +236,18 @@ def make_calibration_programs(
 
 
 def main(argv: list[str] | None = None) -> None:
-    parser = argparse.ArgumentParser(prog="python -m sim_devices.postures")
+    parser = argparse.ArgumentParser(prog="python -m station.tools.offline_programming")
     parser.add_argument("--world", type=Path, required=True)
     parser.add_argument("--out", type=Path, required=True)
     args = parser.parse_args(argv)
-    world = load_world_config(args.world)
+    world = load_cell_layout(args.world)
     rows = make_programs(world, args.world.parent)
     calibration = make_calibration_programs(world, args.world.parent, rows)
     header = (
         "Robot programs of the simulated cell: controller joint angles (deg) per posture\n"
-        "(measuring postures, then calibration postures: see sim_devices/postures.py).\n"
-        "Generated by `python -m sim_devices.postures --world config/sim/world.toml "
+        "(measuring postures, then calibration postures: see "
+        "station/tools/offline_programming.py).\n"
+        "Generated by `python -m station.tools.offline_programming --world config/sim/world.toml "
         "--out config/sim/programs.toml`\n"
         "from the nominal model, the layout drawing and the CAD features (never from the truth)."
     )
