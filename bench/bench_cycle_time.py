@@ -2,7 +2,7 @@
 motion and image times, beside the market's anchors.
 
 Run: .venv/bin/python -m bench.bench_cycle_time [--json PATH] [--motion config/sim/motion.toml]
-     [--vision-images 5] [--write-plan config/zone_plan.toml]
+     [--vision-images 5] [--write-plan config/zone_plan.toml] [--no-approach]
 
 Inputs: the simulated station's layout (config/sim/world.toml: the robots' design base poses),
 programs (config/sim/programs.toml: controller joints per posture), features
@@ -11,7 +11,8 @@ the sensor (config/sensors/line_cross_v1.toml: image size, exposure_us), and the
 (config/sim/motion.toml), whose keys are:
 - [robot] joint_speed_deg_s (6, top speeds), joint_accel_deg_s2 (6), speed_fraction (override,
   scales speeds and accelerations), settle_s (in position -> exposure), home_deg (start and end
-  of every body), path_samples (points per joint-space move checked against the zones);
+  of every body), path_samples (points per joint-space move checked against the zones),
+  approach_dwell_s (at an approach posture: from its "in position" to the start of the hop);
 - [camera] transfer_mb_s (image payload rate), trigger_latency_s;
 - [[zones]] name, robots, x_mm/y_mm/z_mm = [min, max] (a box in W), clearance_mm (a robot is in
   the zone when its flange point comes this close to the box).
@@ -23,6 +24,11 @@ here: median CPU time of `measure_hole` / `measure_surface_point` on sim-rendere
 thread, i.e. on a core of its own). The daemon's cycle (station/daemon/cycle.py) waits for the
 vision before the next move (`cycle_s`); `cycle_pipelined_s` lets the vision of a posture run
 during the next move.
+Approach postures (station/approach.py; off with --no-approach): each move into a measuring
+posture goes via its approach posture (the posture's controller joints minus
+APPROACH_DELTA_DEG): the move to the via, approach_dwell_s, then the hop into the posture. The
+via belongs to the posture's stop in the zone plan: the stop's zones are those of the via and
+the posture, and the move's path samples run through the via.
 Order: each robot's postures are a tour from home and back (nearest neighbour from each possible
 first posture, then 2-opt on the move times); the --tours shortest of them and their reverses
 are tried for every pair of robots that share a zone, and the pair with the shortest schedule
@@ -60,6 +66,7 @@ import numpy as np
 from bench.bench_vision import random_sheet
 from bench.common import parser, report
 from sim_devices.camera_render import render_hole, render_surface
+from station.approach import APPROACH_DELTA_DEG
 from station.features import load_features
 from station.geometry import from_rpy
 from station.kinematics import fk_batch, load_robot_model
@@ -104,7 +111,9 @@ def main() -> None:
     p.add_argument("--vision-images", type=int, default=5)
     p.add_argument("--tours", type=int, default=6, help="shortest tours per robot tried")
     p.add_argument("--write-plan", type=Path, help="write the zone plan of the tours kept")
+    p.add_argument("--no-approach", action="store_true", help="moves straight into postures")
     args = p.parse_args()
+    delta_deg = 0.0 if args.no_approach else APPROACH_DELTA_DEG
     cfg = tomllib.loads(args.motion.read_text())
     rc, cam = cfg["robot"], cfg["camera"]
     f = float(rc["speed_fraction"])
@@ -112,6 +121,7 @@ def main() -> None:
         np.array(rc["joint_speed_deg_s"], float) * f, np.array(rc["joint_accel_deg_s2"], float) * f
     )
     home = np.array(rc["home_deg"], float)
+    approach_dwell_s = float(rc["approach_dwell_s"])
     zones = zones_from_config(cfg.get("zones", []))
     world = tomllib.loads((ROOT / "config" / "sim" / "world.toml").read_text())
     programs_cfg = tomllib.loads((ROOT / "config" / "sim" / "programs.toml").read_text())
@@ -135,13 +145,24 @@ def main() -> None:
         robot: str, H_w_b: np.ndarray, q_deg: np.ndarray, kinds: list[str], numbers, order
     ) -> Program:
         stops_q = [q_deg[j - 1] for j in order[1:-1]] + [home]
+        # the way in to each stop: its approach posture (none for the way home)
+        vias = [q - delta_deg for q in stops_q[:-1]] + [home]
         prev = [home] + stops_q[:-1]
-        moves = [motion.time_s(a, b) for a, b in zip(prev, stops_q, strict=True)]
-        path_pts = [
-            flange_w(H_w_b, a + samples[:, None] * (b - a))
-            for a, b in zip(prev, stops_q, strict=True)
+        moves = [
+            motion.time_s(a, v) + (approach_dwell_s + motion.time_s(v, b) if delta_deg else 0.0)
+            for a, v, b in zip(prev, vias, stops_q, strict=True)
         ]
-        plan = plan_zones(zones, robot, path_pts, [flange_w(H_w_b, q) for q in stops_q])
+        path_pts = [
+            np.vstack(
+                [
+                    flange_w(H_w_b, a + samples[:, None] * (v - a)),
+                    flange_w(H_w_b, v + samples[:, None] * (b - v)),
+                ]
+            )
+            for a, v, b in zip(prev, vias, stops_q, strict=True)
+        ]
+        stop_pts = [flange_w(H_w_b, np.array([v, q])) for v, q in zip(vias, stops_q, strict=True)]
+        plan = plan_zones(zones, robot, path_pts, stop_pts)
         vis = [
             (vision_hole_ms if kinds[j - 1] == "hole" else vision_surface_ms) / 1e3
             for j in order[1:-1]

@@ -65,10 +65,11 @@ class _ArmSource:
 
 def load_programs(path: Path) -> dict[str, dict[int, list[float]]]:
     """Robot programs (controller joints in deg per posture number) by robot: the measuring
-    postures, the calibration postures (sweeps, campaign) and the drift-check postures alike."""
+    postures, the calibration postures (sweeps, campaign), the drift-check postures and their
+    approach postures (station/approach.py) alike."""
     data = read_toml(path)
     out: dict[str, dict[int, list[float]]] = {}
-    for table in ("postures", "calibration_postures", "reference_postures"):
+    for table in ("postures", "calibration_postures", "reference_postures", "approach_postures"):
         rows = data.get(table, [])
         if not isinstance(rows, list):
             raise ConfigError([f"{path}: {table}: expected a list of tables"])

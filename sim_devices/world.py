@@ -281,14 +281,17 @@ class World:
         """The robot came to rest where its encoders read `q_ctrl_reported_rad` (ctrl, rad).
 
         Adds the hidden part of the repeatability (what the encoders do not see), notes the
-        direction each joint came from (backlash) and advances the clock by one move; returns
+        direction each joint came from (backlash) and advances the clock by one move (a short
+        one, `[clock] short_move_deg`, by `short_move_s`); returns
         the reported joints unchanged. The sim robot controller calls this on arrival.
         """
         r = self.robot(name)
         q = r.truth.joints_from_controller(np.asarray(q_ctrl_reported_rad, float))
         moved = q - r.q_reported_rad
         r.approach = np.where(np.abs(moved) > _FLANK_CHANGE_RAD, np.sign(moved), r.approach)
-        self.advance_clock(self.config.clock.move_s)
+        clock = self.config.clock
+        short = np.max(np.abs(moved)) < np.radians(clock.short_move_deg)
+        self.advance_clock(clock.short_move_s if short else clock.move_s)
         hidden = self._rng(f"robot-hidden-{name}").normal(
             0, np.radians(r.config.hidden_sigma_deg), len(q)
         )

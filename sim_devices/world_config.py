@@ -267,6 +267,10 @@ class ClockTruth(StrictModel):
 
     start_h: NonNegative = 0.0
     move_s: NonNegative = 0.0
+    # a move whose largest joint travel is below short_move_deg (an approach hop) takes
+    # short_move_s instead of move_s (0: every move takes move_s)
+    short_move_deg: NonNegative = 0.0
+    short_move_s: NonNegative = 0.0
     image_s: NonNegative = 0.0
     probe_point_s: NonNegative = 0.0
 

@@ -32,6 +32,7 @@ from drivers.robot_motion.interface import RobotMotion
 from drivers.serial_line.device import SerialPortConfig
 from drivers.tracker.interface import LaserTracker
 from drivers.tracker.serial_tracker import SerialTracker, SerialTrackerConfig
+from station.approach import ApproachMotion
 from station.config import ConfigError, DeviceEntry, StationConfig
 
 ROLES = ("tracker", "arm", "plc", "motion", "joints", "camera")
@@ -294,8 +295,9 @@ def build_drivers(
     for i, robot in enumerate(config.robots):
         where, rd, r = f"robots[{i}].devices", robot.devices, robot.name
         assert rd is not None  # checked above
+        motion: RobotMotion = build(f"{where}.motion", rd.motion, f"motion_{r}")
         drivers.robots[r] = RobotDrivers(
-            motion=build(f"{where}.motion", rd.motion, f"motion_{r}"),
+            motion=ApproachMotion(motion) if config.motion.approach_postures else motion,
             joints=build(f"{where}.joints", rd.joints, f"joints_{r}", rd.counts_per_deg),
             camera=build(f"{where}.camera", rd.camera, f"camera_{r}"),
         )

@@ -235,6 +235,14 @@ class CycleSection(StrictModel):
     release_timeout_s: float = Field(default=60.0, gt=0)
 
 
+class MotionSection(StrictModel):
+    """How the station plays the robots' taught postures (station/approach.py)."""
+
+    # every move to posture N goes via its approach posture N + 30000 first, so each joint
+    # arrives moving the same way (backlash on one flank); false: programs without approaches
+    approach_postures: bool = True
+
+
 class TemperatureSection(StrictModel):
     """Results at the reference temperature (ISO 1, docs/quality.md "Results at 20 °C"): the
     body's expansion coefficient (1/K; steel 11.5e-6) and the point the fixture holds it by
@@ -329,6 +337,7 @@ class StationConfig(StrictModel):
     boards_file: str | None = None
     zenoh: ZenohSection = ZenohSection()
     cycle: CycleSection = CycleSection()
+    motion: MotionSection = MotionSection()
     quality: QualitySection = QualitySection()
 
     @field_validator("robots")

@@ -6,7 +6,9 @@ time (monotonic s), from which a check can show that no two robots were ever in 
 Zones by posture (`zones_by_posture`): which zones each posture of a robot lies in. A move
 crosses the zones of the posture it leaves and of the one it goes to (the stop before the first
 posture is the robot's start, in no zone); a robot's last posture must lie outside every zone,
-since the cycle leaves it parked there.
+since the cycle leaves it parked there. A posture's approach posture (station/approach.py) is
+part of its stop: `before_move`/`after_move` bracket the whole `move_to`, via included, and the
+plan's zones of a stop are those of the via and the posture (bench/bench_cycle_time.py).
 
 Zone plan file (TOML, written by `python -m bench.bench_cycle_time --write-plan` from the optimised
 tours of `station.sequencer.order`): `schema_version = 1`; `[[zones]]` name, robots;

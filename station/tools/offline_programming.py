@@ -26,6 +26,12 @@ Calibration postures (table `calibration_postures`; the station's
   `plan_views` (station/sensorcal/planning.py), from the board's set-up drawing and the nominal
   rod and sensor mounting (robots without a bench board have none).
 
+Approach postures (table `approach_postures`, `station.approach`): for every posture N above, a
+via posture `approach_posture(N)` = N + 30000 at the controller joints of N minus
+APPROACH_DELTA_DEG on every joint, so that the station's "via N + 30000, then N" brings each
+joint into N moving in the + direction of the controller, whichever posture came before. An
+approach outside the nominal model's joint limits is an error naming the posture.
+
     python -m station.tools.offline_programming --world config/sim/world.toml \
         --out config/sim/programs.toml
 """
@@ -38,6 +44,7 @@ from typing import cast
 
 import numpy as np
 
+from station.approach import APPROACH_DELTA_DEG, approach_posture
 from station.calibration.artefact_config import load_artefacts
 from station.calibration.campaign import plan_campaign
 from station.features import Feature, load_features
@@ -235,6 +242,46 @@ def make_calibration_programs(
     return rows
 
 
+def approach_program_for(
+    robot: RobotLayout, rows: list[dict[str, object]], base: Path
+) -> list[dict[str, object]]:
+    """The approach posture of each of `rows` (one robot's postures): controller joints (deg)
+    minus APPROACH_DELTA_DEG, inside the nominal model's joint limits."""
+    model = load_robot_model(base / robot.model_file)
+    out = []
+    for row in rows:
+        posture = cast(int, row["posture"])
+        q_ctrl = np.asarray(cast(list[float], row["joints_deg"])) - APPROACH_DELTA_DEG
+        q = model.joints_from_controller(np.radians(q_ctrl))
+        if np.any(q < model.q_min_rad) or np.any(q > model.q_max_rad):
+            raise PostureError(
+                f"{robot.name}: posture {posture}: its approach ({APPROACH_DELTA_DEG}° below on "
+                "every joint) leaves the joint limits"
+            )
+        out.append(
+            {
+                "robot": robot.name,
+                "posture": approach_posture(posture),
+                "approaches": posture,
+                "joints_deg": [round(float(v), 6) for v in q_ctrl],
+            }
+        )
+    return out
+
+
+def make_approach_programs(
+    layout: CellLayout, base: Path, taught: list[dict[str, object]]
+) -> list[dict[str, object]]:
+    """Approach postures of every taught posture in `taught` (any table's rows), by robot."""
+    rows = []
+    for robot in layout.robots:
+        mine = [t for t in taught if t["robot"] == robot.name]
+        rows += approach_program_for(
+            robot, sorted(mine, key=lambda t: cast(int, t["posture"])), base
+        )
+    return rows
+
+
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(prog="python -m station.tools.offline_programming")
     parser.add_argument("--world", type=Path, required=True)
@@ -252,13 +299,18 @@ def main(argv: list[str] | None = None) -> None:
         "from the nominal model, the layout drawing and the CAD features (never from the truth)."
     )
     reference = make_reference_programs(world, args.world.parent)
+    approach = make_approach_programs(world, args.world.parent, rows + calibration + reference)
     tables = [
         ("postures", rows),
         ("calibration_postures", calibration),
         ("reference_postures", reference),
+        ("approach_postures", approach),
     ]
     args.out.write_text(toml_document(header, {"schema_version": 1}, tables))
-    print(f"wrote {args.out}: {len(rows)} measuring and {len(calibration)} calibration postures")
+    print(
+        f"wrote {args.out}: {len(rows)} measuring, {len(calibration)} calibration, "
+        f"{len(reference)} drift-check and {len(approach)} approach postures"
+    )
 
 
 if __name__ == "__main__":
