@@ -19,7 +19,7 @@ from typing import Any
 
 from drivers.errors import DeviceError
 from station.calibration.artefact_config import ArtefactConfig, load_artefacts
-from station.calibration.cell import CellData
+from station.calibration.cell import MOVE_TIMEOUT_S, CellData
 from station.calibration.instruments import Instruments
 from station.calibration.methods import (
     METHODS,
@@ -30,7 +30,8 @@ from station.calibration.methods import (
     sensor_model,
 )
 from station.calibration.procedure import Procedure
-from station.config import StationConfig, load_station_config
+from station.calibration.zones import CalibrationZones
+from station.config import ConfigError, StationConfig, load_station_config
 from station.config.calibration_postures import CalibrationPostures, load_calibration_postures
 from station.devices import RobotDrivers, StationDrivers, build_drivers
 from station.features import FeatureList, load_features
@@ -38,6 +39,7 @@ from station.kinematics import RobotModel, load_robot_model
 from station.kinematics.model_config import load_robot_config
 from station.quality.feature_uncertainty import ChainUncertainty
 from station.sensorcal.board import load_board
+from station.sequencer.guard import load_zone_plan
 from station.store.calibrations import CalibrationStore
 from station.store.results import ResultStore
 from station.vision.sensor import SensorModel, load_sensor_model
@@ -139,8 +141,21 @@ class Station:
     def robot_names(self) -> list[str]:
         return [r.name for r in self.config.robots]
 
+    def calibration_zones(self) -> CalibrationZones | None:
+        """A fresh zone interlock for a calibration run: the zone plan's zones (`[cycle]
+        zone_plan_file`), parking at the calibration posture; none without either."""
+        name, cp = self.config.cycle.zone_plan_file, self.calibration_postures
+        if name is None or cp is None:
+            return None
+        try:
+            plan = load_zone_plan(self.config_path.parent / name)
+        except ValueError as exc:
+            raise ConfigError([f"cycle.zone_plan_file: {exc}"]) from None
+        return CalibrationZones(plan.zones, cp.calibration_posture, MOVE_TIMEOUT_S)
+
     def instruments(self) -> Instruments:
-        """The drivers a calibration uses, by role; fresh workload counters for each run."""
+        """The drivers a calibration uses, by role; fresh workload counters and zone
+        interlock for each run."""
         robots = self.drivers.robots
         return Instruments(
             tracker=self.drivers.tracker,
@@ -149,6 +164,7 @@ class Station:
             motion={r: d.motion for r, d in robots.items()},
             joints={r: d.joints for r, d in robots.items()},
             outage_window_s=self.config.cycle.outage_ride_through_s,
+            zones=self.calibration_zones(),
         )
 
     async def calibrate(

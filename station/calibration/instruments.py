@@ -4,13 +4,17 @@ A tracker shot and an arm probe run ride out a short outage of their instrument 
 step does (`station.outage`): a lost link that comes back within
 `Instruments.outage_window_s` (`[cycle] outage_ride_through_s`) costs a delay and the step is
 run again; only a link not back within the window fails the attempt (a redo of the step).
+Robot moves run inside `Instruments.away(robot)`: the interference zones of station.calibration
+.zones.
 """
 
 from __future__ import annotations
 
+import contextlib
 import itertools
 import logging
 from collections.abc import Awaitable, Callable
+from contextlib import AbstractAsyncContextManager
 from dataclasses import dataclass, field
 from typing import TypeVar
 
@@ -26,6 +30,7 @@ from drivers.tracker.interface import LaserTracker
 from station.calibration.artefacts import KeyFrame, ProbedSphere, key_frame, probed_sphere
 from station.calibration.errors import CalibrationError
 from station.calibration.procedure import Procedure
+from station.calibration.zones import CalibrationZones
 from station.outage import Outage, through_outage
 from station.vision.sensor import SensorModel
 
@@ -51,7 +56,15 @@ class Instruments:
         default_factory=lambda: {"tracker": 0, "arm_points": 0, "images": 0, "moves": 0}
     )
     outage_window_s: float = 0.0
+    zones: CalibrationZones | None = None  # none: no zones between the robots
     _outages: dict[str, Outage] = field(default_factory=dict)
+
+    def away(self, robot: str) -> AbstractAsyncContextManager[None]:
+        """Around a robot's calibration moves: its shared zones held, then the robot parked
+        (`CalibrationZones.away`); nothing without zones."""
+        if self.zones is None:
+            return contextlib.nullcontext()
+        return self.zones.away(robot, self.motion[robot])
 
     async def through_outage(
         self, device: Device, what: str, step: Callable[[], Awaitable[T]]

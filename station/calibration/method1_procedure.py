@@ -171,7 +171,10 @@ async def calibrate_method1(
     if unknown:
         raise CalibrationError(f"calibrate: unknown robot(s) {unknown}")
     body = await measure_body_frame(proc, ins, cell)
-    per_robot = {r: await calibrate_robot(proc, ins, cell, r, body.H) for r in robots}
+    per_robot = {}
+    for r in robots:
+        async with ins.away(r):
+            per_robot[r] = await calibrate_robot(proc, ins, cell, r, body.H)
     record = {
         "method": "posture",
         "H_w_t": jsonable(body.H),

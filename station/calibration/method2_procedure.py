@@ -418,7 +418,10 @@ async def _calibrate(
     for r in robots:
         _needs(cell, r)
     body = await measure_body_frame(proc, ins, cell)
-    results = {r: await per_robot(proc, ins, cell, r, body.H) for r in robots}
+    results = {}
+    for r in robots:
+        async with ins.away(r):
+            results[r] = await per_robot(proc, ins, cell, r, body.H)
     if method == "kinematic_compensated":
         cov_w_t = jsonable(fiducial_covariance(body.H, body.residuals_mm, cell))
         for r in robots:

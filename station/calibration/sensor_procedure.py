@@ -95,10 +95,11 @@ def _views_of(cell: CellData, robot: str) -> dict[str, int]:
 async def _capture_views(
     proc: Procedure, ins: Instruments, robot: str, by_name: dict[str, int], timeout_s: float
 ) -> dict[str, CapturedView]:
-    return {
-        name: await capture_view(proc, ins, robot, name, n, timeout_s)
-        for name, n in by_name.items()
-    }
+    async with ins.away(robot):  # neighbours in a shared zone take turns
+        return {
+            name: await capture_view(proc, ins, robot, name, n, timeout_s)
+            for name, n in by_name.items()
+        }
 
 
 async def _fit(
@@ -123,8 +124,9 @@ async def _fit(
             redo = [name for name in exc.views if name in by_name]
             if not redo:  # nothing a new capture changes (too few views, degenerate poses)
                 raise StepFailed(f"{robot}.sensor: {exc}") from None
-            for name in redo:  # captured again for the next attempt
-                views[name] = await capture_view(proc, ins, robot, name, by_name[name])
+            async with ins.away(robot):  # captured again for the next attempt
+                for name in redo:
+                    views[name] = await capture_view(proc, ins, robot, name, by_name[name])
             raise CalibrationError(f"{robot}.sensor: {exc}") from None
 
     record = await proc.retry(f"{robot}.sensor", attempt)

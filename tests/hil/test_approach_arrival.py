@@ -49,4 +49,5 @@ def test_every_joint_arrives_at_each_measuring_posture_from_one_side(tmp_path):
 
 def test_straight_moves_leave_the_flanks_to_the_path(tmp_path):
     arrivals, flanks = asyncio.run(asyncio.wait_for(_flanks(tmp_path, False), DEADLINE_S))
+    assert len(arrivals) > 30
     assert len({tuple(f) for f in flanks}) > 1
