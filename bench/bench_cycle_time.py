@@ -40,18 +40,27 @@ robot takes the zones that the move crosses or its posture lies in, and gives th
 has arrived outside them; a robot waits while a neighbour holds the zone. The schedule is then
 checked: no two robots in one zone at one time (`interlock_violations`, must be 0).
 
+Sensor-method views (the motion part of station/calibration/sensor_procedure.py, same motion
+model, approach included): each robot from its calibration posture through its views in number
+order, a ring-light and a laser image at each (settle, CAN vector, trigger, exposure and transfer
+per image); `sensor_views_parallel_s` all robots at once (before the zones were held in
+calibrations), `sensor_views_zones_s` neighbours of a shared zone one after the other, each
+parked back at the calibration posture (station/calibration/zones.py).
+
 Keys (--json): cycle_s, cycle_pipelined_s, cycle_no_interlock_s, cycle_program_order_s (the
 programs' own posture order, with the interlock), per_position_s and per_position_pipelined_s
 (cycle over the most postures of one robot: the time per measuring position of a robot, as
 AIMax quotes it), s_per_feature (cycle / 69, the station's rate, as NMS quotes it),
 interlock_wait_s (all robots), interlock_wait_max_robot_s, interlock_violations,
 move_median_s, stop_s_hole, stop_s_surface (the time at a posture), vision_hole_ms,
-vision_surface_ms, transfer_s, exposure_s. Anchors printed beside them: Zeiss AIMax 1.8-3 s per
-measuring position, NMS 200 features in 55 s (0.275 s per feature).
+vision_surface_ms, transfer_s, exposure_s, sensor_views_parallel_s, sensor_views_zones_s.
+Anchors printed beside them: Zeiss AIMax 1.8-3 s per measuring position, NMS 200 features in
+55 s (0.275 s per feature).
 """
 
 from __future__ import annotations
 
+import itertools
 import os
 import time
 import tomllib
@@ -67,6 +76,8 @@ from bench.bench_vision import random_sheet
 from bench.common import parser, report
 from sim_devices.camera_render import render_hole, render_surface
 from station.approach import APPROACH_DELTA_DEG
+from station.calibration.sensor_procedure import LASER_EXPOSURE_US, RING_EXPOSURE_US
+from station.config.calibration_postures import load_calibration_postures
 from station.features import load_features
 from station.geometry import from_rpy
 from station.kinematics import fk_batch, load_robot_model
@@ -192,6 +203,36 @@ def main() -> None:
         originals[name] = build(name, H_w_b, q, kinds, numbers, list(range(len(nodes))) + [0])
         robots.append(name)
 
+    cp = load_calibration_postures(ROOT / "config" / "calibration_postures.toml")
+    assert cp.sensor_views is not None
+    image_s = CAN_PERIOD_S + cam["trigger_latency_s"] + transfer_s
+    view_stop_s = (
+        float(rc["settle_s"]) + 2 * image_s + 1e-6 * (RING_EXPOSURE_US + LASER_EXPOSURE_US)
+    )
+
+    def via_time(a: np.ndarray, b: np.ndarray) -> float:
+        if not delta_deg:
+            return motion.time_s(a, b)
+        return motion.time_s(a, b - delta_deg) + approach_dwell_s + motion.time_s(b - delta_deg, b)
+
+    views_s, views_parked_s = {}, {}
+    for r in world["robots"]:
+        taught = {
+            x["posture"]: np.array(x["joints_deg"], float)
+            for x in programs_cfg["calibration_postures"]
+            if x["robot"] == r["name"]
+        }
+        views = [taught[n] for n in cp.sensor_views.numbers() if n in taught]
+        if not views:
+            continue
+        path = [taught[cp.calibration_posture], *views]
+        t = sum(via_time(a, b) for a, b in itertools.pairwise(path))
+        views_s[r["name"]] = t + view_stop_s * len(views)
+        views_parked_s[r["name"]] = views_s[r["name"]] + via_time(views[-1], path[0])
+    pairs = [set(z.robots) & set(views_s) for z in zones]
+    alone = set(views_s) - set().union(*pairs)
+    zones_s = max([sum(views_parked_s[x] for x in p) for p in pairs] + [views_s[x] for x in alone])
+
     progs = best_programs(tours, zones)
     if args.write_plan:
         source = f"bench/bench_cycle_time.py --tours {args.tours}, {args.motion.name}"
@@ -221,6 +262,8 @@ def main() -> None:
         "vision_surface_ms": vision_surface_ms,
         "transfer_s": transfer_s,
         "exposure_s": exposure_s,
+        "sensor_views_parallel_s": max(views_s.values()),
+        "sensor_views_zones_s": zones_s,
     }
     for pr in progs:
         zone_steps = sum(1 for m, s in zip(pr.plan.moves, pr.plan.stops, strict=True) if m | s)
