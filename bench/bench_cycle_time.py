@@ -2,7 +2,7 @@
 motion and image times, beside the market's anchors.
 
 Run: .venv/bin/python -m bench.bench_cycle_time [--json PATH] [--motion config/sim/motion.toml]
-     [--vision-images 5] [--write-plan config/zone_plan.toml]
+     [--vision-images 5] [--write-plan config/zone_plan.toml] [--no-approach]
 
 Inputs: the simulated station's layout (config/sim/world.toml: the robots' design base poses),
 programs (config/sim/programs.toml: controller joints per posture), features
@@ -11,7 +11,8 @@ the sensor (config/sensors/line_cross_v1.toml: image size, exposure_us), and the
 (config/sim/motion.toml), whose keys are:
 - [robot] joint_speed_deg_s (6, top speeds), joint_accel_deg_s2 (6), speed_fraction (override,
   scales speeds and accelerations), settle_s (in position -> exposure), home_deg (start and end
-  of every body), path_samples (points per joint-space move checked against the zones);
+  of every body), path_samples (points per joint-space move checked against the zones),
+  approach_dwell_s (at an approach posture: from its "in position" to the start of the hop);
 - [camera] transfer_mb_s (image payload rate), trigger_latency_s;
 - [[zones]] name, robots, x_mm/y_mm/z_mm = [min, max] (a box in W), clearance_mm (a robot is in
   the zone when its flange point comes this close to the box).
@@ -23,6 +24,11 @@ here: median CPU time of `measure_hole` / `measure_surface_point` on sim-rendere
 thread, i.e. on a core of its own). The daemon's cycle (station/daemon/cycle.py) waits for the
 vision before the next move (`cycle_s`); `cycle_pipelined_s` lets the vision of a posture run
 during the next move.
+Approach postures (station/approach.py; off with --no-approach): each move into a measuring
+posture goes via its approach posture (the posture's controller joints minus
+APPROACH_DELTA_DEG): the move to the via, approach_dwell_s, then the hop into the posture. The
+via belongs to the posture's stop in the zone plan: the stop's zones are those of the via and
+the posture, and the move's path samples run through the via.
 Order: each robot's postures are a tour from home and back (nearest neighbour from each possible
 first posture, then 2-opt on the move times); the --tours shortest of them and their reverses
 are tried for every pair of robots that share a zone, and the pair with the shortest schedule
@@ -34,18 +40,27 @@ robot takes the zones that the move crosses or its posture lies in, and gives th
 has arrived outside them; a robot waits while a neighbour holds the zone. The schedule is then
 checked: no two robots in one zone at one time (`interlock_violations`, must be 0).
 
+Sensor-method views (the motion part of station/calibration/sensor_procedure.py, same motion
+model, approach included): each robot from its calibration posture through its views in number
+order, a ring-light and a laser image at each (settle, CAN vector, trigger, exposure and transfer
+per image); `sensor_views_parallel_s` all robots at once (before the zones were held in
+calibrations), `sensor_views_zones_s` neighbours of a shared zone one after the other, each
+parked back at the calibration posture (station/calibration/zones.py).
+
 Keys (--json): cycle_s, cycle_pipelined_s, cycle_no_interlock_s, cycle_program_order_s (the
 programs' own posture order, with the interlock), per_position_s and per_position_pipelined_s
 (cycle over the most postures of one robot: the time per measuring position of a robot, as
 AIMax quotes it), s_per_feature (cycle / 69, the station's rate, as NMS quotes it),
 interlock_wait_s (all robots), interlock_wait_max_robot_s, interlock_violations,
 move_median_s, stop_s_hole, stop_s_surface (the time at a posture), vision_hole_ms,
-vision_surface_ms, transfer_s, exposure_s. Anchors printed beside them: Zeiss AIMax 1.8-3 s per
-measuring position, NMS 200 features in 55 s (0.275 s per feature).
+vision_surface_ms, transfer_s, exposure_s, sensor_views_parallel_s, sensor_views_zones_s.
+Anchors printed beside them: Zeiss AIMax 1.8-3 s per measuring position, NMS 200 features in
+55 s (0.275 s per feature).
 """
 
 from __future__ import annotations
 
+import itertools
 import os
 import time
 import tomllib
@@ -60,6 +75,9 @@ import numpy as np
 from bench.bench_vision import random_sheet
 from bench.common import parser, report
 from sim_devices.camera_render import render_hole, render_surface
+from station.approach import APPROACH_DELTA_DEG
+from station.calibration.sensor_procedure import LASER_EXPOSURE_US, RING_EXPOSURE_US
+from station.config.calibration_postures import load_calibration_postures
 from station.features import load_features
 from station.geometry import from_rpy
 from station.kinematics import fk_batch, load_robot_model
@@ -104,7 +122,9 @@ def main() -> None:
     p.add_argument("--vision-images", type=int, default=5)
     p.add_argument("--tours", type=int, default=6, help="shortest tours per robot tried")
     p.add_argument("--write-plan", type=Path, help="write the zone plan of the tours kept")
+    p.add_argument("--no-approach", action="store_true", help="moves straight into postures")
     args = p.parse_args()
+    delta_deg = 0.0 if args.no_approach else APPROACH_DELTA_DEG
     cfg = tomllib.loads(args.motion.read_text())
     rc, cam = cfg["robot"], cfg["camera"]
     f = float(rc["speed_fraction"])
@@ -112,6 +132,7 @@ def main() -> None:
         np.array(rc["joint_speed_deg_s"], float) * f, np.array(rc["joint_accel_deg_s2"], float) * f
     )
     home = np.array(rc["home_deg"], float)
+    approach_dwell_s = float(rc["approach_dwell_s"])
     zones = zones_from_config(cfg.get("zones", []))
     world = tomllib.loads((ROOT / "config" / "sim" / "world.toml").read_text())
     programs_cfg = tomllib.loads((ROOT / "config" / "sim" / "programs.toml").read_text())
@@ -135,13 +156,24 @@ def main() -> None:
         robot: str, H_w_b: np.ndarray, q_deg: np.ndarray, kinds: list[str], numbers, order
     ) -> Program:
         stops_q = [q_deg[j - 1] for j in order[1:-1]] + [home]
+        # the way in to each stop: its approach posture (none for the way home)
+        vias = [q - delta_deg for q in stops_q[:-1]] + [home]
         prev = [home] + stops_q[:-1]
-        moves = [motion.time_s(a, b) for a, b in zip(prev, stops_q, strict=True)]
-        path_pts = [
-            flange_w(H_w_b, a + samples[:, None] * (b - a))
-            for a, b in zip(prev, stops_q, strict=True)
+        moves = [
+            motion.time_s(a, v) + (approach_dwell_s + motion.time_s(v, b) if delta_deg else 0.0)
+            for a, v, b in zip(prev, vias, stops_q, strict=True)
         ]
-        plan = plan_zones(zones, robot, path_pts, [flange_w(H_w_b, q) for q in stops_q])
+        path_pts = [
+            np.vstack(
+                [
+                    flange_w(H_w_b, a + samples[:, None] * (v - a)),
+                    flange_w(H_w_b, v + samples[:, None] * (b - v)),
+                ]
+            )
+            for a, v, b in zip(prev, vias, stops_q, strict=True)
+        ]
+        stop_pts = [flange_w(H_w_b, np.array([v, q])) for v, q in zip(vias, stops_q, strict=True)]
+        plan = plan_zones(zones, robot, path_pts, stop_pts)
         vis = [
             (vision_hole_ms if kinds[j - 1] == "hole" else vision_surface_ms) / 1e3
             for j in order[1:-1]
@@ -170,6 +202,36 @@ def main() -> None:
         ]
         originals[name] = build(name, H_w_b, q, kinds, numbers, list(range(len(nodes))) + [0])
         robots.append(name)
+
+    cp = load_calibration_postures(ROOT / "config" / "calibration_postures.toml")
+    assert cp.sensor_views is not None
+    image_s = CAN_PERIOD_S + cam["trigger_latency_s"] + transfer_s
+    view_stop_s = (
+        float(rc["settle_s"]) + 2 * image_s + 1e-6 * (RING_EXPOSURE_US + LASER_EXPOSURE_US)
+    )
+
+    def via_time(a: np.ndarray, b: np.ndarray) -> float:
+        if not delta_deg:
+            return motion.time_s(a, b)
+        return motion.time_s(a, b - delta_deg) + approach_dwell_s + motion.time_s(b - delta_deg, b)
+
+    views_s, views_parked_s = {}, {}
+    for r in world["robots"]:
+        taught = {
+            x["posture"]: np.array(x["joints_deg"], float)
+            for x in programs_cfg["calibration_postures"]
+            if x["robot"] == r["name"]
+        }
+        views = [taught[n] for n in cp.sensor_views.numbers() if n in taught]
+        if not views:
+            continue
+        path = [taught[cp.calibration_posture], *views]
+        t = sum(via_time(a, b) for a, b in itertools.pairwise(path))
+        views_s[r["name"]] = t + view_stop_s * len(views)
+        views_parked_s[r["name"]] = views_s[r["name"]] + via_time(views[-1], path[0])
+    pairs = [set(z.robots) & set(views_s) for z in zones]
+    alone = set(views_s) - set().union(*pairs)
+    zones_s = max([sum(views_parked_s[x] for x in p) for p in pairs] + [views_s[x] for x in alone])
 
     progs = best_programs(tours, zones)
     if args.write_plan:
@@ -200,6 +262,8 @@ def main() -> None:
         "vision_surface_ms": vision_surface_ms,
         "transfer_s": transfer_s,
         "exposure_s": exposure_s,
+        "sensor_views_parallel_s": max(views_s.values()),
+        "sensor_views_zones_s": zones_s,
     }
     for pr in progs:
         zone_steps = sum(1 for m, s in zip(pr.plan.moves, pr.plan.stops, strict=True) if m | s)
