@@ -138,7 +138,7 @@ def run_ik(args: argparse.Namespace) -> int:
     seed = _controller_seed(model, pose.get("seed_deg"))
     tool = np.eye(4) if frame == "flange" else None
     try:
-        sol = ik(RobotKinematics(model), target, seed, tool=tool)  # type: ignore[operator]  # the lazily loaded function, not the submodule
+        sol = ik(RobotKinematics(model), target, seed, tool=tool)
     except IKError as exc:
         kind = next(v for k, v in _IK_ERROR_KINDS.items() if isinstance(exc, k))
         _print({"error": kind, "message": str(exc)})

@@ -91,7 +91,7 @@ _LAZY = {
         ),
         "station.kinematics.identification",
     ),
-    **dict.fromkeys(("IKSolution", "ik"), "station.kinematics.ik"),
+    **dict.fromkeys(("IKSolution", "ik"), "station.kinematics.inverse"),
     **dict.fromkeys(
         ("FLANGE_FRAME", "RobotKinematics", "build_pinocchio_model"),
         "station.kinematics.kinematics",

@@ -50,7 +50,7 @@ from station.calibration.campaign import plan_campaign
 from station.features import Feature, load_features
 from station.geometry import compose, invert, make_transform, plane_basis, rot_z, transform_points
 from station.kinematics.errors import IKError
-from station.kinematics.ik import ik
+from station.kinematics.inverse import ik
 from station.kinematics.kinematics import RobotKinematics
 from station.kinematics.robot_model import load_robot_model
 from station.sensorcal.board import CharucoSection, load_board

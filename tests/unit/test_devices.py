@@ -13,6 +13,7 @@ from drivers.can_joints.reader import CanJointReader
 from drivers.device import Device
 from drivers.plc.client import ModbusLinePlc
 from drivers.robot_motion.client import ModbusRobotMotion
+from station.approach import ApproachMotion
 from station.config import ConfigError, StationConfig, load_station_config
 from station.devices import DRIVERS, ROLES, build_drivers, check_devices
 from tests.hil.conftest import NOWHERE
@@ -39,7 +40,8 @@ def test_the_shipped_station_builds_from_endpoints_with_device_names():
     drivers = build_drivers(shipped(), CONFIG, NOWHERE)
     assert isinstance(drivers.plc, ModbusLinePlc)
     r2 = drivers.robots["r2"]
-    assert isinstance(r2.motion, ModbusRobotMotion)
+    assert isinstance(r2.motion, ApproachMotion)  # config [motion] approach_postures = true
+    assert isinstance(r2.motion.motion, ModbusRobotMotion)
     assert isinstance(r2.joints, CanJointReader)
     assert isinstance(r2.joints, JointReadout)
     assert r2.joints.config.interface == "socketcand"

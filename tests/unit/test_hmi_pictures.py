@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import xml.etree.ElementTree as ET
 from types import SimpleNamespace
 
@@ -87,7 +88,11 @@ def test_every_prompt_of_a_sensor_run_names_a_shipped_drawing():
     )
     hands = Hands()
     proc = Procedure("sensor-prompts", hands)  # type: ignore[arg-type]
-    ins = SimpleNamespace(motion={r: StuckMotion() for r in robots}, counts={"moves": 0})
+    ins = SimpleNamespace(
+        motion={r: StuckMotion() for r in robots},
+        counts={"moves": 0},
+        away=lambda robot: contextlib.nullcontext(),
+    )
 
     async def run() -> None:
         with pytest.raises(CalibrationError, match="not moving"):

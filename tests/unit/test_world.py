@@ -21,7 +21,7 @@ from station.geometry import (
     transform_vectors,
     translation,
 )
-from station.kinematics.ik import ik
+from station.kinematics.inverse import ik
 from station.kinematics.robot_model import load_robot_model
 from station.sensorcal.board import load_board
 from station.sensorcal.detect import detect_board
