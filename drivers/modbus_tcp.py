@@ -12,6 +12,7 @@ import abc
 import asyncio
 import contextlib
 import logging
+import math
 import time
 from collections.abc import Awaitable, Callable
 from dataclasses import dataclass, field
@@ -81,14 +82,17 @@ class PeerHeartbeat:
     def __init__(self) -> None:
         self.value: int | None = None
         self.changed_mono_s = time.monotonic()
+        self.observed_mono_s = -math.inf  # when the register was last read
 
     def reset(self) -> None:
         self.value = None
         self.changed_mono_s = time.monotonic()
+        self.observed_mono_s = -math.inf
 
     def observe(self, value: int, now_mono_s: float | None = None) -> float:
         """Record a reading; returns the time since the value last changed."""
         now = time.monotonic() if now_mono_s is None else now_mono_s
+        self.observed_mono_s = now
         if value != self.value:
             self.value = value
             self.changed_mono_s = now
@@ -105,7 +109,8 @@ class ModbusTcpDevice(DeviceDriver):
         super().__init__(name, config.link)
         self.modbus = config
         self._client: AsyncModbusTcpClient | None = None
-        self._lost = asyncio.Event()
+        # done when the connection of the moment is gone (None: no connection opened yet)
+        self._lost: asyncio.Future[None] | None = None
         self._station_hb = 0
         self._peer = PeerHeartbeat()
         self._beat_task: asyncio.Task[None] | None = None
@@ -137,12 +142,11 @@ class ModbusTcpDevice(DeviceDriver):
 
     async def _open(self) -> None:
         cfg = self.modbus
-        self._lost = asyncio.Event()
-        lost = self._lost
+        self._lost = lost = asyncio.get_running_loop().create_future()
 
         def on_connect(up: bool) -> None:
-            if not up and not lost.is_set():
-                lost.set()
+            if not up and not lost.done():
+                lost.set_result(None)
                 self._link_lost("connection closed by the server")
 
         # pymodbus' own limit stays above ours, so that `link.timeout_s` (per request) and
@@ -162,7 +166,8 @@ class ModbusTcpDevice(DeviceDriver):
 
     async def _close(self) -> None:
         client, self._client = self._client, None
-        self._lost.set()  # fail anything still waiting on the old connection
+        if self._lost is not None and not self._lost.done():
+            self._lost.set_result(None)  # fail anything still waiting on the old connection
         if client is not None:
             client.close()
 
@@ -200,25 +205,31 @@ class ModbusTcpDevice(DeviceDriver):
     async def _call(
         self, what: str, send: Callable[[AsyncModbusTcpClient], Awaitable[ModbusPDU]]
     ) -> ModbusPDU:
-        """One pymodbus request; its reply or a mapped failure (Modbus exception -> code)."""
+        """One pymodbus request; its reply or a mapped failure (Modbus exception -> code). A lost
+        connection cancels the request in flight (Disconnected at once): one task and a done
+        callback per request, no watcher task per request."""
         client, lost = self._client, self._lost
-        if client is None or lost.is_set():
+        if client is None or lost is None or lost.done():
             raise Disconnected(self.name, f"{what}: not connected")
         call = asyncio.ensure_future(send(client))
-        gone = asyncio.ensure_future(lost.wait())
+
+        def cancel(_lost: asyncio.Future[None]) -> None:
+            call.cancel()
+
+        lost.add_done_callback(cancel)
         try:
-            await asyncio.wait({call, gone}, return_when=asyncio.FIRST_COMPLETED)
-            if not call.done():
-                raise Disconnected(self.name, f"{what}: connection lost")
-            reply = call.result()
+            reply = await call
+        except asyncio.CancelledError:
+            task = asyncio.current_task()
+            if lost.done() and (task is None or not task.cancelling()):
+                raise Disconnected(self.name, f"{what}: connection lost") from None
+            raise  # our caller was cancelled (e.g. its timeout)
         except ConnectionException as exc:
             raise Disconnected(self.name, f"{what}: {exc}") from exc
         except ModbusException as exc:  # e.g. a reply with a wrong transaction or unit id
             raise ProtocolError(self.name, f"{what}: {exc}") from exc
         finally:
-            for task in (call, gone):
-                if not task.done():
-                    task.cancel()
+            lost.remove_done_callback(cancel)
         if reply.isError():
             code = int(getattr(reply, "exception_code", 0))
             name = MODBUS_EXCEPTIONS.get(code, "unknown exception")
@@ -253,6 +264,9 @@ class ModbusTcpDevice(DeviceDriver):
             self._station_hb = (self._station_hb + 1) & 0xFFFF
             try:
                 await self._write(self.station_heartbeat_address, [self._station_hb], "heartbeat")
-                await self._poll_peer()
+                # the peer's heartbeat is checked by every status read: when another read (a
+                # move's polling) checked it within the period, this one is not needed
+                if time.monotonic() - self._peer.observed_mono_s >= period:
+                    await self._poll_peer()
             except DeviceError as exc:
                 log.debug("%s: heartbeat: %s", self.name, exc)

@@ -4,7 +4,9 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import ctypes
 import logging
+import os
 import signal
 import sys
 from collections.abc import Sequence
@@ -13,6 +15,29 @@ import zenoh
 
 from station.config import ConfigError
 from station.daemon.service import StationDaemon
+
+# glibc's malloc arenas: by default up to 8 per core, one more for each thread that allocates
+# while the others' are busy (vision, CAN, Zenoh threads), and what is freed in one stays mapped
+# for it; two arenas for two cores held RSS after the cycles 7 MB lower at the same idle RSS
+# (bench_daemon, docs/RESULTS.md). An explicit MALLOC_ARENA_MAX in the environment wins.
+MALLOC_ARENAS = 2
+M_ARENA_MAX = -8  # mallopt's parameter number (malloc.h)
+# How long a thread that wants the GIL waits before the holder is asked to drop it (CPython's
+# default 5 ms): a Zenoh callback thread answering `status` waits for the GIL twice (the
+# callback, then after the reply's send) while the loop and the vision threads run Python.
+SWITCH_INTERVAL_S = 0.0005
+
+
+def limit_malloc_arenas(arenas: int = MALLOC_ARENAS) -> bool:
+    """Cap glibc's malloc arenas (before the daemon starts its threads); False where the C
+    library has no mallopt (not glibc) or MALLOC_ARENA_MAX is set."""
+    if "MALLOC_ARENA_MAX" in os.environ:
+        return False
+    try:
+        mallopt = ctypes.CDLL(None).mallopt
+    except (OSError, AttributeError):
+        return False
+    return bool(mallopt(M_ARENA_MAX, arenas))
 
 
 async def run(config: str, connect: list[str]) -> int:
@@ -45,6 +70,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     )
     parser.add_argument("--log-level", default="INFO")
     args = parser.parse_args(argv)
+    limit_malloc_arenas()
+    sys.setswitchinterval(SWITCH_INTERVAL_S)
     logging.basicConfig(
         level=args.log_level.upper(), format="%(asctime)s %(levelname)s %(name)s: %(message)s"
     )

@@ -250,3 +250,26 @@ def test_a_repeated_move_reads_less_status_and_a_faster_one_is_still_seen(run, c
             assert motion.health().timeouts == 0
 
     run(scenario())
+
+
+def test_the_heartbeat_skips_its_status_read_when_another_read_checked_the_peer(run, cell):
+    async def scenario():
+        async with cell(modbus_kw={"heartbeat_period_s": 0.05}) as (robot, motion, _events):
+            polls = []
+            poll_peer = motion._poll_peer
+
+            async def counted():
+                polls.append(time.monotonic())
+                await poll_peer()
+
+            motion._poll_peer = counted
+            beats = robot.logic.station_hb
+            for _ in range(30):  # a move's polling: a status read every 10 ms for 0.3 s
+                await motion.read_status()
+                await asyncio.sleep(0.01)
+            assert polls == []
+            assert robot.logic.station_hb != beats  # the station heartbeat is still written
+            await asyncio.sleep(0.3)  # nothing else reads: the heartbeat reads the status
+            assert len(polls) >= 3, polls
+
+    run(scenario())
