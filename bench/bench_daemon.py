@@ -8,7 +8,9 @@ Keys:
 - cmd_roundtrip_median_ms: `cmd/status` queries, median of 300; beside it
   bare_zenoh_roundtrip_median_ms: a bare zenoh-python queryable (its own process, a constant
   reply) through the same Python router, same run, and cmd_to_bare_zenoh_ratio; while the
-  first body's cycle runs, cmd_roundtrip_cycle_median_ms (`cmd/status`, the pings below);
+  first body's cycle runs, cmd_roundtrip_cycle_median_ms (`cmd/status`, the pings below) beside
+  bare_zenoh_roundtrip_cycle_median_ms (the bare queryable, pinged in the same loop: the same
+  cores, the same router, at the same time) and their cmd_to_bare_zenoh_cycle_ratio;
 - overhead_per_posture_median_ms: per posture, what the station adds to the robot's motion and
   the camera's exposure and transfer (joint read, vision, transform, compare), median over all
   postures; overhead_cycle_per_posture_ms: the cycle's wall time minus the slowest robot's motion
@@ -111,10 +113,12 @@ def roundtrips_ms(session, key: str, n: int) -> list[float]:
 def ping_during(
     session, keys: StationKeys, stop: threading.Event, out: dict[str, list[float]]
 ) -> None:
-    """`cmd/ack` then `cmd/status` round trips (ms) every 20 ms until `stop` is set."""
+    """`cmd/ack`, `cmd/status` and the bare baseline's round trips (ms) every 20 ms until `stop`
+    is set."""
     while not stop.is_set():
         for name in ("ack", "status"):
             out[name] += roundtrips_ms(session, keys.command(name), 1)
+        out["bare"] += roundtrips_ms(session, "bench/baseline", 1)
         stop.wait(0.02)
 
 
@@ -204,12 +208,18 @@ def busy_figures(stack: Stack, bodies: int, figures: dict[str, float]) -> None:
     figures["bare_zenoh_roundtrip_median_ms"] = float(
         np.median(roundtrips_ms(stack.session, "bench/baseline", 300))
     )
-    baseline.stdin.close()
     try:
-        baseline.wait(10)
-    except subprocess.TimeoutExpired:
-        baseline.kill()
+        cycles(stack, bodies, figures)
+    finally:
+        baseline.stdin.close()
+        try:
+            baseline.wait(10)
+        except subprocess.TimeoutExpired:
+            baseline.kill()
 
+
+def cycles(stack: Stack, bodies: int, figures: dict[str, float]) -> None:
+    """Calibration, then `bodies` measurement cycles (the bare baseline still serving)."""
     assert stack.query("calibrate", {"method": "posture", "robots": ["r1", "r2", "r3", "r4"]})["ok"]
     stack.wait_state("idle", 600)
     received: list[tuple[float, dict]] = []
@@ -237,7 +247,7 @@ def busy_figures(stack: Stack, bodies: int, figures: dict[str, float]) -> None:
         stack.wait_state("measuring", 60)
         if body == 0:
             t_cycle = time.time()
-            stop, pings = threading.Event(), {"ack": [], "status": []}
+            stop, pings = threading.Event(), {"ack": [], "status": [], "bare": []}
             pinger = threading.Thread(
                 target=ping_during, args=(stack.session, stack.keys, stop, pings)
             )
@@ -250,6 +260,7 @@ def busy_figures(stack: Stack, bodies: int, figures: dict[str, float]) -> None:
             figures["loop_cmd_roundtrip_cycle_median_ms"] = float(np.median(pings["ack"]))
             figures["loop_cmd_roundtrip_cycle_p95_ms"] = float(np.percentile(pings["ack"], 95))
             figures["cmd_roundtrip_cycle_median_ms"] = float(np.median(pings["status"]))
+            figures["bare_zenoh_roundtrip_cycle_median_ms"] = float(np.median(pings["bare"]))
             waits = loop_latencies_ms(stack, t_cycle, time.time())
             figures["loop_latency_cycle_median_ms"] = float(np.median(waits))
             figures["loop_latency_cycle_p95_ms"] = float(np.percentile(waits, 95))
@@ -276,6 +287,9 @@ def busy_figures(stack: Stack, bodies: int, figures: dict[str, float]) -> None:
     figures["daemon_cpu_per_posture_ms"] = float(np.median(cpu_share[1:] or cpu_share))
     figures["cmd_to_bare_zenoh_ratio"] = (
         figures["cmd_roundtrip_median_ms"] / figures["bare_zenoh_roundtrip_median_ms"]
+    )
+    figures["cmd_to_bare_zenoh_cycle_ratio"] = (
+        figures["cmd_roundtrip_cycle_median_ms"] / figures["bare_zenoh_roundtrip_cycle_median_ms"]
     )
     figures["result_publish_latency_ms"] = float(
         np.median([1e3 * (t - parse_utc(r["finished"])) for t, r in received])
