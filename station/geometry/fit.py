@@ -18,6 +18,7 @@ from station.geometry.registration import COINCIDENT_MM, COLLINEAR_RATIO, princi
 
 # A circle from an arc shorter than this cannot be told from a line reliably.
 MIN_ARC_DEG = 5.0
+CIRCLE_MAX_ITERATIONS = 100  # the 2D circle's Levenberg-Marquardt (it takes 3-10)
 # Coplanar within this fraction of the largest extent: too flat to fit a free-radius sphere.
 COPLANAR_RATIO = 1e-6
 
@@ -100,13 +101,21 @@ def _rms(r: np.ndarray) -> float:
     return float(np.sqrt(np.mean(r**2)))
 
 
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """a × b of two 3-vectors: `np.cross`'s products and differences, without its axis
+    handling (some 20 µs a call)."""
+    a0, a1, a2 = a.tolist()
+    b0, b1, b2 = b.tolist()
+    return np.array([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0])
+
+
 def plane_basis(normal: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Two unit vectors u, v with (u, v, normal) right-handed and orthonormal."""
     n = normal / np.linalg.norm(normal)
     helper = np.array([1.0, 0.0, 0.0]) if abs(n[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
-    u = np.cross(helper, n)
+    u = _cross(helper, n)
     u /= np.linalg.norm(u)
-    return u, np.cross(n, u)
+    return u, _cross(n, u)
 
 
 def fit_plane(P: np.ndarray) -> PlaneFit:
@@ -174,18 +183,9 @@ def fit_circle_2d(P2: np.ndarray, min_arc_deg: float = MIN_ARC_DEG) -> Circle2dF
     if s[1] < COLLINEAR_RATIO * s[0]:
         raise GeometryError("circle fit: points are collinear (arc 0 deg), no circle")
     center, radius = _kasa_circle(Q)
-
-    def residual(x: np.ndarray) -> np.ndarray:
-        return np.linalg.norm(Q - x[:2], axis=1) - x[2]
-
-    def jac(x: np.ndarray) -> np.ndarray:
-        d = Q - x[:2]
-        rho = np.linalg.norm(d, axis=1)[:, None]
-        return np.column_stack([-d / rho, -np.ones(len(Q))])
-
-    sol = _least_squares(residual, np.r_[center, radius], jac=jac, method="lm", xtol=1e-15)
-    center = sol.x[:2] * scale + c0
-    radius = abs(sol.x[2]) * scale
+    x = _refine_circle(Q, np.r_[center, radius])
+    center = x[:2] * scale + c0
+    radius = abs(x[2]) * scale
     d = P2 - center
     arc = arc_span_deg(np.arctan2(d[:, 1], d[:, 0]))
     if arc < min_arc_deg:
@@ -194,6 +194,44 @@ def fit_circle_2d(P2: np.ndarray, min_arc_deg: float = MIN_ARC_DEG) -> Circle2dF
         )
     r = np.linalg.norm(d, axis=1) - radius
     return Circle2dFit(center=center, radius=radius, residuals=r, rms=_rms(r))
+
+
+def _refine_circle(Q: np.ndarray, x: np.ndarray, xtol: float = 1e-15) -> np.ndarray:
+    """Levenberg-Marquardt on the geometric residuals |q - c| - r of a 2D circle (x = cx, cy,
+    r; Q scaled to about unit size) from the start `x`, until a step changes x by less than
+    `xtol` relative: the 3-parameter normal equations in numpy (scipy's least_squares spent
+    most of its ~0.3 ms a call in its own set-up; both reach the same optimum, to 1e-9 of Q's
+    unit in tests/unit/test_geometry_fit.py)."""
+    J = np.empty((len(Q), 3))
+    J[:, 2] = -1.0
+
+    def residuals(x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        d = Q - x[:2]
+        rho = np.sqrt(d[:, 0] ** 2 + d[:, 1] ** 2)
+        return d, rho, rho - x[2]
+
+    d, rho, r = residuals(x)
+    cost, damping = r @ r, 1e-3
+    for _ in range(CIRCLE_MAX_ITERATIONS):
+        J[:, 0] = -d[:, 0] / rho
+        J[:, 1] = -d[:, 1] / rho
+        A, g = J.T @ J, J.T @ r
+        while True:  # raise the damping until a step does not increase the cost
+            step = np.linalg.solve(A + damping * np.diag(np.diag(A)), -g)
+            converged = np.linalg.norm(step) <= xtol * (np.linalg.norm(x) + xtol)
+            x_new = x + step
+            d_new, rho_new, r_new = residuals(x_new)
+            cost_new = r_new @ r_new
+            if cost_new <= cost:
+                x, d, rho, r, cost = x_new, d_new, rho_new, r_new, cost_new
+                damping = max(0.1 * damping, 1e-12)
+                break
+            if converged or damping > 1e12:
+                return x
+            damping *= 10.0
+        if converged:
+            return x
+    return x
 
 
 def _circle_residuals(P: np.ndarray, c: np.ndarray, n: np.ndarray, radius: float) -> np.ndarray:

@@ -86,6 +86,40 @@ def test_circle_2d_exact():
     assert fit.radius == pytest.approx(5.0)
 
 
+def test_circle_2d_reaches_scipys_optimum():
+    """The numpy Levenberg-Marquardt of fit_circle_2d against scipy's (MINPACK, same residuals,
+    same start, xtol 1e-15) on noisy arcs of 170-360 deg: the same centre and radius."""
+    from scipy.optimize import least_squares
+
+    rng = np.random.default_rng(11)
+    for _ in range(60):
+        k = int(rng.integers(10, 400))
+        t = rng.uniform(0.0, rng.uniform(np.radians(170), 2 * np.pi), k)
+        c, r = rng.uniform(-20, 20, 2), rng.uniform(2.0, 30.0)
+        P = c + r * np.column_stack([np.cos(t), np.sin(t)]) + rng.normal(0, 0.01, (k, 2))
+        fit = fit_circle_2d(P)
+        c0 = P.mean(axis=0)
+        scale = np.abs(P - c0).max()
+        Q = (P - c0) / scale
+        x0 = np.r_[(fit.center - c0) / scale, fit.radius / scale] + rng.normal(0, 1e-3, 3)
+        ref = least_squares(
+            lambda x, Q=Q: np.linalg.norm(Q - x[:2], axis=1) - x[2], x0, method="lm", xtol=1e-15
+        ).x
+        np.testing.assert_allclose(fit.center, ref[:2] * scale + c0, rtol=0, atol=1e-9)
+        assert fit.radius == pytest.approx(abs(ref[2]) * scale, abs=1e-9)
+
+
+def test_plane_basis_matches_numpys_cross():
+    for n in RNG.normal(size=(50, 3)):
+        u, v = plane_basis(n)
+        m = n / np.linalg.norm(n)
+        helper = np.array([1.0, 0.0, 0.0]) if abs(m[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+        w = np.cross(helper, m)
+        w /= np.linalg.norm(w)
+        assert np.array_equal(u, w)
+        assert np.array_equal(v, np.cross(m, w))
+
+
 def test_too_short_arc_reports_the_angle():
     P = circle_points(np.zeros(3), [0, 0, 1.0], 500.0, 2.0, 30)
     with pytest.raises(GeometryError, match=r"arc of [0-9.]+ deg"):
