@@ -21,7 +21,6 @@ from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 
 class UncertaintyError(ValueError):
@@ -168,6 +167,8 @@ def point_in_w(H_w_s: np.ndarray, p_s_mm: np.ndarray, xi_s: np.ndarray | None = 
         xi = np.asarray(xi_s, float)
         if xi.ndim != 2 or xi.shape[1] != 6:
             raise UncertaintyError(f"xi_s: expected (M, 6) perturbations, got shape {xi.shape}")
+        from scipy.spatial.transform import Rotation  # on first use: stationd starts without
+
         R = Rotation.from_rotvec(xi[:, :3]).as_matrix()
         p = np.einsum("mij,mj->mi", R, np.broadcast_to(p, (len(xi), 3))) + xi[:, 3:]
     return p @ H[:3, :3].T + H[:3, 3]

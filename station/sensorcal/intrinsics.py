@@ -18,7 +18,6 @@ from dataclasses import dataclass
 
 import cv2
 import numpy as np
-from scipy.optimize import least_squares
 
 from station.sensorcal.detect import BoardView
 from station.sensorcal.errors import SensorCalibrationError
@@ -174,6 +173,8 @@ def bundle_adjust(
                     J[row : row + n, 8] = (jac[:, 3:6] @ R[:, 2]) * np.repeat(shape, 2)
             row += n
         return r, J
+
+    from scipy.optimize import least_squares  # on first use: stationd starts without it
 
     sol = least_squares(
         lambda x: project(x, False)[0],
