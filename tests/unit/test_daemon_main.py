@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import ctypes
+import json
 import os
 import subprocess
 import sys
@@ -43,3 +44,14 @@ def test_the_arenas_are_capped_unless_the_environment_sets_them(monkeypatch):
     assert arenas(env | {"MALLOC_ARENA_MAX": "3"}) == ("False", 3)
     monkeypatch.setenv("MALLOC_ARENA_MAX", "2")
     assert limit_malloc_arenas() is False
+
+
+def test_the_daemon_starts_without_what_only_calibration_needs():
+    """Importing stationd loads no SciPy and no Pinocchio (some 40 MB and 1-2 s of its start on
+    a loaded machine): they are imported on first use by calibration, identification, the
+    sphere measurement and the U95 draws."""
+    code = "import json, sys, station.daemon.main; print(json.dumps(sorted(sys.modules)))"
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    roots = {name.split(".")[0] for name in json.loads(done.stdout)}
+    assert "station" in roots
+    assert not roots & {"scipy", "pinocchio"}
