@@ -22,10 +22,6 @@ from station.daemon.service import StationDaemon
 # (bench_daemon, docs/RESULTS.md). An explicit MALLOC_ARENA_MAX in the environment wins.
 MALLOC_ARENAS = 2
 M_ARENA_MAX = -8  # mallopt's parameter number (malloc.h)
-# How long a thread that wants the GIL waits before the holder is asked to drop it (CPython's
-# default 5 ms): a Zenoh callback thread answering `status` waits for the GIL twice (the
-# callback, then after the reply's send) while the loop and the vision threads run Python.
-SWITCH_INTERVAL_S = 0.0005
 
 
 def limit_malloc_arenas(arenas: int = MALLOC_ARENAS) -> bool:
@@ -71,7 +67,6 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--log-level", default="INFO")
     args = parser.parse_args(argv)
     limit_malloc_arenas()
-    sys.setswitchinterval(SWITCH_INTERVAL_S)
     logging.basicConfig(
         level=args.log_level.upper(), format="%(asctime)s %(levelname)s %(name)s: %(message)s"
     )
