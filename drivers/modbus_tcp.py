@@ -76,6 +76,12 @@ class ModbusTcpConfig:
                 raise ValueError(f"{name}: must be > 0, got {getattr(self, name)!r}")
 
 
+def _discard(task: asyncio.Future[ModbusPDU]) -> None:
+    """Retrieve the outcome of a request nobody waits for any more (no 'never retrieved')."""
+    if not task.cancelled():
+        task.exception()
+
+
 class PeerHeartbeat:
     """Tracks when a peer's heartbeat register last changed (monotonic seconds)."""
 
@@ -206,8 +212,10 @@ class ModbusTcpDevice(DeviceDriver):
         self, what: str, send: Callable[[AsyncModbusTcpClient], Awaitable[ModbusPDU]]
     ) -> ModbusPDU:
         """One pymodbus request; its reply or a mapped failure (Modbus exception -> code). A lost
-        connection cancels the request in flight (Disconnected at once): one task and a done
-        callback per request, no watcher task per request."""
+        connection cancels the request in flight (Disconnected at once). The request runs
+        shielded: our caller's cancellation (its timeout, close()) always reaches it here,
+        even when pymodbus' `wait_for` (Python 3.11) swallows the one passed on to the
+        request; one task and two callbacks per request, no watcher task."""
         client, lost = self._client, self._lost
         if client is None or lost is None or lost.done():
             raise Disconnected(self.name, f"{what}: not connected")
@@ -218,7 +226,7 @@ class ModbusTcpDevice(DeviceDriver):
 
         lost.add_done_callback(cancel)
         try:
-            reply = await call
+            reply = await asyncio.shield(call)
         except asyncio.CancelledError:
             task = asyncio.current_task()
             if lost.done() and (task is None or not task.cancelling()):
@@ -230,6 +238,9 @@ class ModbusTcpDevice(DeviceDriver):
             raise ProtocolError(self.name, f"{what}: {exc}") from exc
         finally:
             lost.remove_done_callback(cancel)
+            if not call.done():  # our caller was cancelled: drop the request, and its outcome
+                call.cancel()
+                call.add_done_callback(_discard)
         if reply.isError():
             code = int(getattr(reply, "exception_code", 0))
             name = MODBUS_EXCEPTIONS.get(code, "unknown exception")
