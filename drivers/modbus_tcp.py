@@ -53,8 +53,8 @@ class ModbusTcpConfig:
     """host/port/device_id of the server (device_id is the MBAP unit identifier).
 
     heartbeat_period_s: how often the station heartbeat register is written (and the peer's
-    status polled); peer_heartbeat_timeout_s: the peer's heartbeat register must change within
-    this time, else its status is StaleData.
+    status polled, unless another read saw it within the period); peer_heartbeat_timeout_s:
+    the peer's heartbeat register must change within this time, else its status is StaleData.
     """
 
     host: str = "127.0.0.1"
