@@ -26,6 +26,7 @@ from typing import Any
 import cv2
 import numpy as np
 
+from sim_devices.exposure import Photometry, expose
 from sim_devices.optics import Optics
 
 
@@ -169,6 +170,11 @@ class SensorTruth:
         )
 
     @property
+    def photometry(self) -> Photometry:
+        """Its exposure, blur and noise figures for the sim's image formation."""
+        return Photometry.from_section(self)
+
+    @property
     def laser_aim_mm(self) -> np.ndarray:
         """Where the two laser planes cross at the standoff depth (S, mm)."""
         n = np.array(self.plane_normals)
@@ -283,8 +289,7 @@ def render_board(
         radiance += sensor.ring_light_dn * albedo * cos_view * (sensor.standoff_mm / safe) ** 2
     if laser:
         radiance += _laser(sensor, P, n_s, albedo, hit, rng, noise)
-    image = _expose(sensor, radiance.reshape(rows, cols), rng, exposure_us, noise)
-    return image
+    return expose(radiance.reshape(rows, cols), sensor.photometry, rng, exposure_us, noise)
 
 
 def _supersample_edges(
@@ -357,25 +362,3 @@ def _laser(
             value *= np.maximum(1.0 + sensor.speckle_contrast * rng.standard_normal(len(idx)), 0)
         out[idx] += value
     return out
-
-
-def _expose(
-    sensor: SensorTruth,
-    radiance: np.ndarray,
-    rng: np.random.Generator,
-    exposure_us: float | None,
-    noise: bool,
-) -> np.ndarray:
-    """Exposure scaling, lens blur, shot + read noise, black level, 8-bit quantisation."""
-    img = radiance.astype(np.float32)
-    if exposure_us is not None:
-        if not exposure_us > 0:
-            raise ValueError(f"exposure_us must be positive, got {exposure_us!r}")
-        img *= np.float32(exposure_us / sensor.exposure_us)
-    if sensor.psf_sigma_px > 0:
-        img = cv2.GaussianBlur(img, (0, 0), sensor.psf_sigma_px, borderType=cv2.BORDER_REPLICATE)
-    if noise:
-        var = np.maximum(img, 0.0) * np.float32(sensor.gain_dn_per_e) + sensor.read_noise_dn**2
-        img += np.sqrt(var).astype(np.float32) * rng.standard_normal(img.shape, dtype=np.float32)
-    img += np.float32(sensor.dark_dn + 0.5)
-    return np.clip(img, 0, 255).astype(np.uint8)

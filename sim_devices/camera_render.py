@@ -27,9 +27,9 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from functools import lru_cache
 
-import cv2
 import numpy as np
 
+from sim_devices.exposure import Photometry, expose
 from sim_devices.optics import Optics
 from station.geometry import check_transform
 from station.vision.sensor import SensorModel
@@ -266,7 +266,7 @@ def render_spheres(
         radiance = _shade(sensor, layer, ring_light_scale, laser_scale, rng, noise, lit=lit)
         window = image[r0:r1, c0:c1]
         window[:] = (cov * radiance + (1.0 - cov) * window.ravel()).reshape(window.shape)
-    return _expose(sensor, image.ravel(), rng, exposure_us, noise)
+    return _expose(sensor, image, rng, exposure_us, noise)
 
 
 @dataclass
@@ -452,19 +452,7 @@ def _expose(
     exposure_us: float | None,
     noise: bool,
 ) -> np.ndarray:
-    """Lens blur, exposure scaling, shot + read noise, black level, 8-bit quantisation."""
-    e = sensor.exposure
-    rows, cols = sensor.image_shape
-    img = radiance.reshape(rows, cols).astype(np.float32)
-    if exposure_us is not None:
-        if not exposure_us > 0:
-            raise ValueError(f"exposure_us must be positive, got {exposure_us!r}")
-        img *= np.float32(exposure_us / e.exposure_us)
-    if e.psf_sigma_px > 0:
-        img = cv2.GaussianBlur(img, (0, 0), e.psf_sigma_px, borderType=cv2.BORDER_REPLICATE)
-    if noise:
-        var = np.maximum(img, np.float32(0.0)) * np.float32(e.gain_dn_per_e)
-        var += np.float32(e.read_noise_dn**2)
-        img += np.sqrt(var) * rng.standard_normal(img.shape, dtype=np.float32)
-    img += np.float32(e.dark_dn + 0.5)
-    return np.clip(img, 0, 255).astype(np.uint8)
+    """The image of a radiance array (any shape of H·W values) by the sim's one image formation
+    (sim_devices/exposure.py) with the sensor file's photometry."""
+    photometry = Photometry.from_section(sensor.exposure)
+    return expose(radiance.reshape(sensor.image_shape), photometry, rng, exposure_us, noise)
