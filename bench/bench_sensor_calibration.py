@@ -1,21 +1,27 @@
 """Sensor local calibration bench: true sensors, rendered board views, calibrated, compared.
 
-Each unit's true sensor is the nominal file (config/sensors/line_cross_v1.toml) with
-manufacturing deviations drawn from a seed (the issue's tolerances, uniform within them):
-focal length ±0.5 % (lens focal tolerance and its seating), aspect ±0.01 %, principal point
-±5 px (sensor die placement and lens centring), distortion of the lens class k1 ±10 %, k2 ±20 %
-(same design, unit spread), decentring p1, p2 ±3e-4, k3 0 (the design has none), each laser
-plane tilted ±0.1° about a random axis through the projector and shifted ±0.2 mm (line
-generator mounting). The board is the sim's true board (config/sim/calibration_board.toml).
+The true sensors are the units of a simulated world (`--world`, default config/sim/world.toml:
+each robot's `sensor_truth`, drawn within the manufacturing tolerances by bench/draw_world.py
+with `perturbed_sensor` below), or with `--random-units N` N units drawn here from `--seed`:
+the nominal file (config/sensors/line_cross_v1.toml) with deviations uniform within the
+issue's tolerances: focal length ±0.5 % (lens focal tolerance and its seating), aspect ±0.01 %,
+principal point ±5 px (sensor die placement and lens centring), distortion of the lens class
+k1 ±10 %, k2 ±20 % (same design, unit spread), decentring p1, p2 ±3e-4, k3 0 (the design has
+none), each laser plane tilted ±0.1° about a random axis through the projector and shifted
+±0.2 mm (line generator mounting). The board is the world's true board (its
+`board_truth_file`, config/sim/calibration_board.toml).
 
-The planned views (station/sensorcal/planning.py) are reached with a robot pose error (±0.5 mm,
-±0.1°) and captured through the real camera driver over TCP from the sim camera, two frames per
-view: ring light only (the board) and laser only (the stripes). Then station/sensorcal
-calibrates, and its result is compared with the truth. Holes rendered with the true sensor
-(sim_devices/camera_render.py, which takes a per-sensor model) are measured with the calibrated
-model, with the nominal file and, for the vision's own error floor, with the true model.
+The planned views (station/sensorcal/planning.py), each visited `--passes` times as the station's
+procedure does (station/calibration/sensor_procedure.py `VIEW_PASSES`), are reached with a robot
+pose error (±0.5 mm, ±0.1°) and captured through the real camera driver over TCP from the sim
+camera, two frames per view: ring light only (the board) and laser only (the stripes). Then
+station/sensorcal calibrates, and its result is compared with the truth. Holes rendered with
+the true sensor (sim_devices/camera_render.py, which takes a per-sensor model) are measured with
+the calibrated model, with the nominal file and, for the vision's own error floor, with the
+true model. Station time per sensor: the world's move time per view plus two frames.
 
-    .venv/bin/python -m bench.bench_sensor_calibration --units 2 --holes 20 --json PATH
+    .venv/bin/python -m bench.bench_sensor_calibration --holes 10 --json PATH
+    .venv/bin/python -m bench.bench_sensor_calibration --world config/sim/world_b.toml --json PATH
 """
 
 from __future__ import annotations
@@ -38,6 +44,13 @@ from sim_devices.board_render import (
 )
 from sim_devices.camera_render import render_hole
 from sim_devices.sim_camera import SimCamera, SimLights
+from sim_devices.world import true_sensor
+from sim_devices.world_config import load_world_config
+from station.calibration.sensor_procedure import (
+    LASER_EXPOSURE_US,
+    RING_EXPOSURE_US,
+    VIEW_PASSES,
+)
 from station.geometry import compose, from_axis_angle, invert
 from station.sensorcal.board import load_board
 from station.sensorcal.calibrate import CapturedView, calibrate_sensor
@@ -50,8 +63,7 @@ ROOT = Path(__file__).resolve().parents[1]
 NOMINAL = ROOT / "config/sensors/line_cross_v1.toml"
 BOARDS = ROOT / "config/boards.toml"
 BOARD_TRUTH = ROOT / "config/sim/calibration_board.toml"
-RING_EXPOSURE_US = 600.0  # white squares ≈ 180 DN
-LASER_EXPOSURE_US = 300.0  # stripe peak on white ≈ 140 DN, no clipping
+WORLD = ROOT / "config/sim/world.toml"
 LINK = LinkConfig(timeout_s=60.0, connect_timeout_s=10.0)
 
 
@@ -118,6 +130,28 @@ async def capture_views(
     return views
 
 
+def world_units(
+    path: Path, robots: list[str] | None
+) -> tuple[dict[str, SensorModel], BoardTruth, float]:
+    """The world's true sensors (robot name → model), its true board and the station time of
+    one view (s: a move and two frames, the world's clock)."""
+    world = load_world_config(path)
+    base = path.parent
+    if world.boards_file is None or world.board_truth_file is None:
+        raise SystemExit(f"{path}: boards_file and board_truth_file are required")
+    names = [r.name for r in world.robots]
+    unknown = sorted(set(robots or []) - set(names))
+    if unknown:
+        raise SystemExit(f"--robots: {unknown} not in {path} (robots {names})")
+    units = {
+        r.name: true_sensor(load_sensor_model(base / r.sensor_file), r.sensor_truth)
+        for r in world.robots
+        if robots is None or r.name in robots
+    }
+    board = load_board_truth(base / world.boards_file, base / world.board_truth_file)
+    return units, board, world.clock.move_s + 2 * world.clock.image_s
+
+
 def plane_errors(truth: SensorModel, got: SensorModel) -> tuple[list[float], list[float]]:
     """Per plane: angle between normals (deg), offset difference at the standoff point (mm)."""
     angles, offsets = [], []
@@ -148,15 +182,25 @@ def hole_errors(
 
 def main() -> None:
     p = parser(__doc__.splitlines()[0])
-    p.add_argument("--units", type=int, default=2, help="true sensors to calibrate")
+    p.add_argument("--world", type=Path, default=WORLD, help="world file of the true units")
+    p.add_argument("--robots", help="comma-separated robots of the world (default: all)")
+    p.add_argument("--random-units", type=int, default=0, help="N units drawn instead")
     p.add_argument("--holes", type=int, default=20, help="hole images per unit (0: none)")
     p.add_argument("--seed", type=int, default=15)
     p.add_argument("--tilt-deg", type=float, default=22.0, help="tilt of the planned views")
-    p.add_argument("--passes", type=int, default=1, help="visits of each planned view")
+    p.add_argument("--passes", type=int, default=VIEW_PASSES, help="visits of each planned view")
     args = p.parse_args()
     nominal = load_sensor_model(NOMINAL)
     board = load_board(BOARDS)
-    board_truth = load_board_truth(BOARDS, BOARD_TRUTH)
+    robots = None if args.robots is None else args.robots.split(",")
+    if args.random_units:
+        units = {
+            f"unit{k}": perturbed_sensor(nominal, np.random.default_rng([args.seed, k]))
+            for k in range(args.random_units)
+        }
+        board_truth, view_s = load_board_truth(BOARDS, BOARD_TRUTH), float("nan")
+    else:
+        units, board_truth, view_s = world_units(args.world, robots)
     plan = plan_views(nominal, board, tilt_deg=args.tilt_deg)
     rows: dict[str, list[float]] = {}
 
@@ -164,9 +208,8 @@ def main() -> None:
         rows.setdefault(key, []).extend(values)
 
     t_start = time.perf_counter()
-    for unit in range(args.units):
-        rng = np.random.default_rng([args.seed, unit])
-        truth = perturbed_sensor(nominal, rng)
+    for unit, (name, truth) in enumerate(units.items()):
+        rng = np.random.default_rng([args.seed, unit, 1])
         poses = {
             f"{v.name}p{k}": invert(compose(v.H_b_s, robot_error(rng)))
             for k in range(args.passes)
@@ -183,7 +226,7 @@ def main() -> None:
         tc, gc = truth.camera, got.camera
         angles, offsets = plane_errors(truth, got)
         cov = record.intrinsics_covariance
-        sigma_fx_pct = float("nan") if cov is None else 100 * np.sqrt(cov[0][0]) / gc.fx_px
+        sigma = [float("nan")] * 4 if cov is None else [float(np.sqrt(cov[i][i])) for i in range(4)]
         add("reprojection_rms_px", record.reprojection_rms_px)
         add(
             "focal_error_pct",
@@ -193,18 +236,22 @@ def main() -> None:
         add("principal_point_error_px", float(np.hypot(gc.cx_px - tc.cx_px, gc.cy_px - tc.cy_px)))
         add("laser_plane_angle_error_deg", *angles)
         add("laser_plane_offset_error_mm", *offsets)
+        add("sigma_fx_pct", 100 * sigma[0] / gc.fx_px)
+        add("sigma_principal_point_px", float(np.hypot(sigma[2], sigma[3])))
         for f in record.compared:
             add(f"{f.method}_rms_px", f.rms_px)
             add(f"{f.method}_focal_error_pct", 100 * abs(f.fx_px / tc.fx_px - 1))
         add("capture_s_per_unit", t1 - t0)
         add("calibrate_s_per_unit", t2 - t1)
         print(
-            f"unit {unit}: kept {record.method}, rms {record.reprojection_rms_px:.4f} px, "
-            f"fx {gc.fx_px:.2f} (true {tc.fx_px:.2f}), cx {gc.cx_px:.2f} ({tc.cx_px:.2f}), "
-            f"cy {gc.cy_px:.2f} ({tc.cy_px:.2f}), planes {angles} deg {offsets} mm, "
-            f"laser points {[pl.n_points for pl in record.lasers]}, "
+            f"{name}: kept {record.method}, rms {record.reprojection_rms_px:.4f} px, "
+            f"fx {gc.fx_px:.2f} (true {tc.fx_px:.2f}), cx {gc.cx_px:.3f} ({tc.cx_px:.3f}), "
+            f"cy {gc.cy_px:.3f} ({tc.cy_px:.3f}), planes {np.round(angles, 5)} deg "
+            f"{np.round(offsets, 5)} mm, laser points {[pl.n_points for pl in record.lasers]}, "
             f"compared {[(f.method, round(f.rms_px, 5)) for f in record.compared]}, "
-            f"σ(fx) {sigma_fx_pct:.4f} %, bow {record.board_bow_mm} mm, σ(plane offset) "
+            f"σ(fx) {100 * sigma[0] / gc.fx_px:.4f} %, "
+            f"σ(cx, cy) {sigma[2]:.3f}, {sigma[3]:.3f} px, "
+            f"bow {record.board_bow_mm} mm, σ(plane offset) "
             f"{[round(pl.sigma_offset_mm, 5) for pl in record.lasers]} mm",
             flush=True,
         )
@@ -222,6 +269,9 @@ def main() -> None:
         "laser_plane_offset_error_mm",
     ):
         figures[key] = max(rows[key])  # the worst unit (worst plane) against the goal
+    figures["laser_plane_offset_error_median_mm"] = float(
+        np.median(rows["laser_plane_offset_error_mm"])
+    )
     if args.holes:
         cal, nom = rows["hole_center_error_calibrated_mm"], rows["hole_center_error_nominal_mm"]
         figures["hole_center_error_mean_mm"] = float(np.mean(cal))
@@ -233,14 +283,22 @@ def main() -> None:
         figures["hole_center_error_truth_model_mean_mm"] = float(np.mean(tru))
         figures["hole_center_error_truth_model_max_mm"] = float(np.max(tru))
         figures["holes_measured"] = float(len(cal))
-    for key in ("opencv_rms_px", "bundle_adjustment_rms_px", "opencv_focal_error_pct",
+    for key in ("sigma_fx_pct", "sigma_principal_point_px", "opencv_rms_px",
+                "bundle_adjustment_rms_px", "opencv_focal_error_pct",
                 "bundle_adjustment_focal_error_pct", "capture_s_per_unit",
                 "calibrate_s_per_unit"):  # fmt: skip
         figures[key] = float(np.max(rows[key]))
-    figures["units"] = float(args.units)
+    figures["units"] = float(len(units))
     figures["views_per_unit"] = float(len(plan) * args.passes)
+    # station time of one sensor's procedure: every view's move and its two frames
+    figures["procedure_station_time_s"] = view_s * len(plan) * args.passes
     figures["wall_s"] = time.perf_counter() - t_start
-    report("sensor local calibration (worst unit)", figures, args.json)
+    report(
+        "sensor local calibration (worst unit)",
+        figures,
+        args.json,
+        {"world": None if args.random_units else str(args.world), "units": list(units)},
+    )
 
 
 if __name__ == "__main__":

@@ -68,8 +68,11 @@ def calibrate_sensor(
     names = [v.name for v in views]
     if len(set(names)) != len(names):
         raise SensorCalibrationError(f"views: names must be unique, got {names}")
-    board_views = [detect_board(v.ring_image, board, v.name, min_corners=settings.min_corners)
-                   for v in views]  # fmt: skip
+    model = (nominal.camera_matrix, nominal.dist_coeffs)
+    board_views = [
+        detect_board(v.ring_image, board, v.name, min_corners=settings.min_corners, camera=model)
+        for v in views
+    ]
     size = (nominal.camera.width_px, nominal.camera.height_px)
     cv_fit = calibrate_opencv(board_views, size)
     ba_fit = bundle_adjust(

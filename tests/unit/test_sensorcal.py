@@ -98,6 +98,20 @@ def test_rendered_board_is_detected_at_its_true_corners() -> None:
     # resolution in bench/bench_sensor_calibration.py)
     assert float(np.sqrt(np.mean(err**2))) < 0.1
     assert err.max() < 0.2
+    # With a camera model (the nominal, 5 px off in cx) the corners ChArUco missed by the image
+    # border are predicted and refined too, as accurate as the others.
+    K = sensor.camera_matrix.copy()
+    K[0, 2] += 5.0
+    more = detect_board(image, BOARD, "v01", camera=(K, sensor.dist_coeffs))
+    assert set(view.ids) < set(more.ids)
+    assert len(more.ids) >= len(view.ids) + 10
+    P = BOARD.corners_b_mm[more.ids] * BOARD_TRUTH.scale
+    expected = truth.optics.project(P @ H_s_b[:3, :3].T + H_s_b[:3, 3])
+    err = np.linalg.norm(more.corners_px - expected, axis=1)
+    assert float(np.sqrt(np.mean(err**2))) < 0.1
+    assert err.max() < 0.2
+    rows, cols = image.shape
+    assert np.all((more.corners_px > 5) & (more.corners_px < (cols - 6, rows - 6)))
 
 
 def test_no_board_is_a_clear_error_naming_the_view() -> None:
