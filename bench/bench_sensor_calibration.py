@@ -11,14 +11,14 @@ none), each laser plane tilted ±0.1° about a random axis through the projector
 ±0.2 mm (line generator mounting). The board is the world's true board (its
 `board_truth_file`, config/sim/calibration_board.toml).
 
-The planned views (station/sensorcal/planning.py), each visited `--passes` times as the station's
-procedure does (station/calibration/sensor_procedure.py `VIEW_PASSES`), are reached with a robot
-pose error (±0.5 mm, ±0.1°) and captured through the real camera driver over TCP from the sim
-camera, two frames per view: ring light only (the board) and laser only (the stripes). Then
-station/sensorcal calibrates, and its result is compared with the truth. Holes rendered with
-the true sensor (sim_devices/camera_render.py, which takes a per-sensor model) are measured with
-the calibrated model, with the nominal file and, for the vision's own error floor, with the
-true model. Station time per sensor: the world's move time per view plus two frames.
+The planned views (station/sensorcal/planning.py; the station's procedure visits each once,
+`--passes` visits each that many times) are reached with a robot pose error (±0.5 mm, ±0.1°)
+and captured through the real camera driver over TCP from the sim camera, two frames per view:
+ring light only (the board) and laser only (the stripes). Then station/sensorcal calibrates,
+and its result is compared with the truth. Holes rendered with the true sensor
+(sim_devices/camera_render.py, which takes a per-sensor model) are measured with the calibrated
+model, with the nominal file and, for the vision's own error floor, with the true model.
+Station time per sensor: the world's move time per view plus two frames.
 
     .venv/bin/python -m bench.bench_sensor_calibration --holes 10 --json PATH
     .venv/bin/python -m bench.bench_sensor_calibration --world config/sim/world_b.toml --json PATH
@@ -46,11 +46,7 @@ from sim_devices.camera_render import render_hole
 from sim_devices.sim_camera import SimCamera, SimLights
 from sim_devices.world import true_sensor
 from sim_devices.world_config import load_world_config
-from station.calibration.sensor_procedure import (
-    LASER_EXPOSURE_US,
-    RING_EXPOSURE_US,
-    VIEW_PASSES,
-)
+from station.calibration.sensor_procedure import LASER_EXPOSURE_US, RING_EXPOSURE_US
 from station.geometry import compose, from_axis_angle, invert
 from station.sensorcal.board import load_board
 from station.sensorcal.calibrate import CapturedView, calibrate_sensor
@@ -188,7 +184,7 @@ def main() -> None:
     p.add_argument("--holes", type=int, default=20, help="hole images per unit (0: none)")
     p.add_argument("--seed", type=int, default=15)
     p.add_argument("--tilt-deg", type=float, default=22.0, help="tilt of the planned views")
-    p.add_argument("--passes", type=int, default=VIEW_PASSES, help="visits of each planned view")
+    p.add_argument("--passes", type=int, default=1, help="visits of each planned view")
     args = p.parse_args()
     nominal = load_sensor_model(NOMINAL)
     board = load_board(BOARDS)

@@ -4,13 +4,12 @@ Per robot: the operator mounts the sensor on the rod and sets the calibration bo
 bench beside the robot (its drawing is where the views were taught; every robot's first, then
 the robots capture at the same time); the robot carries the sensor through the taught views
 (`sensor_views` of config/calibration_postures.toml, one per view of
-station/sensorcal/planning.py's `plan_views`), `VIEW_PASSES` times over; at each view two
-frames: the board with the ring light only and the stripes with the laser only.
-`calibrate_sensor` fits intrinsics, distortion and both laser planes; the views it refuses
-(board not found, reprojection outlier) are captured again and the fit redone, at most
-`Procedure.max_attempts` times; an error no new capture changes (too few views, a degenerate
-set of poses) fails the step at once. The record holds one `SensorCalibrationRecord` per robot;
-nothing is stored when a robot fails.
+station/sensorcal/planning.py's `plan_views`); at each view two frames: the board with the ring
+light only and the stripes with the laser only. `calibrate_sensor` fits intrinsics, distortion
+and both laser planes; the views it refuses (board not found, reprojection outlier) are captured
+again and the fit redone, at most `Procedure.max_attempts` times; an error no new capture
+changes (too few views, a degenerate set of poses) fails the step at once. The record holds one
+`SensorCalibrationRecord` per robot; nothing is stored when a robot fails.
 """
 
 from __future__ import annotations
@@ -35,12 +34,6 @@ LASER_EXPOSURE_US = 300.0  # stripe peak on white about 140 DN, no clipping
 # supersampled edges) takes several on a loaded machine, per robot capturing at the same time
 # (one simulator process renders them all): the timeout is this times the robots capturing.
 CAPTURE_TIMEOUT_S = 60.0
-# Each taught view is visited this many times (views v00p0 … v14p0, then v00p1 …): the principal
-# point and the focal length, and with them the laser planes' offsets, are held by the corners'
-# noise; each pass reaches the view anew (another robot pose, other pixel phases) and 3 passes
-# of 15 views take 45 × (4 s + 2 × 0.1 s) = 189 s of station time, inside the 5 min goal
-# (docs/RESULTS.md, issue 15).
-VIEW_PASSES = 3
 
 
 def mount_action(robot: str) -> dict[str, Any]:
@@ -96,8 +89,7 @@ def _views_of(cell: CellData, robot: str) -> dict[str, int]:
         raise StepFailed(
             f"{robot}.sensor: too few views: {taught} taught (sensor_views), need ≥ {need}"
         )
-    numbers = postures.sensor_views.numbers()
-    return {f"v{k:02d}p{p}": n for p in range(VIEW_PASSES) for k, n in enumerate(numbers)}
+    return {f"v{k:02d}": n for k, n in enumerate(postures.sensor_views.numbers())}
 
 
 async def _capture_views(

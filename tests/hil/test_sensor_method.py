@@ -108,7 +108,7 @@ async def _no_board(sim_station):
         cell_data = dataclasses.replace(station.cell, calibration_postures=postures)
         operator = SimOperator(cell)
         proc = Procedure("test-sensor-board", operator, max_attempts=2)
-        with pytest.raises(StepFailed, match=r"failed 2 times.*view v00p0: board not found"):
+        with pytest.raises(StepFailed, match=r"failed 2 times.*view v00: board not found"):
             await run_calibration("sensor", proc, station.instruments(), cell_data, [ROBOT])
         rejected = [e for e in proc.events if e["kind"] == "rejected"]
         assert len(rejected) == 2
