@@ -12,6 +12,9 @@ angle 0.0030°, plane offset 0.0104 mm (the depth scale of the board poses: σ(f
 drawings, not the bench's ±0.5 mm / ±0.1° pose error) and the board lies off its drawing by up
 to 2.5 mm / 0.35°; the test allows about 3σ of the bench's figures: focal 0.025 %, principal
 point 0.6 px, plane angle 0.01°, plane offset 0.04 mm, reprojection 0.1 px (the issue's goal).
+Since the detector adds the border corners and divides out the ring light's falloff (same
+file, 2026-12-16): bench focal 0.0036-0.0043 %, principal point 0.084-0.099 px, offset up to
+0.0072 mm; this test's run 0.0005 %, 0.087 px, 0.0014 / 0.0025 mm: the bounds stand.
 """
 
 from __future__ import annotations
