@@ -13,8 +13,8 @@ drawings, not the bench's ±0.5 mm / ±0.1° pose error) and the board lies off 
 to 2.5 mm / 0.35°; the test allows about 3σ of the bench's figures: focal 0.025 %, principal
 point 0.6 px, plane angle 0.01°, plane offset 0.04 mm, reprojection 0.1 px (the issue's goal).
 Since the detector adds the border corners and divides out the ring light's falloff (same
-file, 2026-12-16): bench focal 0.0036-0.0043 %, principal point 0.084-0.099 px, offset up to
-0.0072 mm; this test's run 0.0005 %, 0.087 px, 0.0014 / 0.0025 mm: the bounds stand.
+file, 2026-12-16): bench on 8 world units focal ≤ 0.0065 %, principal point ≤ 0.164 px, offset ≤
+0.0101 mm; this test's run 0.0005 %, 0.087 px, 0.0014 / 0.0025 mm: the bounds stand.
 """
 
 from __future__ import annotations
