@@ -20,7 +20,7 @@ from typing import Any
 import psycopg
 from psycopg.types.json import Jsonb
 
-from station.plant.records import CalibrationRecord, ResultRecord
+from station.plant.records import SCHEMA, CalibrationRecord, ResultRecord
 
 MIGRATIONS_DIR = Path(__file__).with_name("migrations")
 MIGRATION_FILE = re.compile(r"^(\d{4})_([a-z0-9_]+)\.sql$")
@@ -230,7 +230,7 @@ class PlantDb:
                                 r.started,
                                 r.finished,
                                 r.verdict,
-                                record.payload["schema"],
+                                SCHEMA,
                                 source,
                                 record.key,
                                 received,

@@ -4,6 +4,10 @@ Pure: a Zenoh key and its payload bytes in; a `ResultRecord` or `CalibrationReco
 `BadInput` whose message names the key, the field and what is wrong (the collector quarantines
 it). The payload shapes are those of docs/zenoh-api.md, `"schema": 1`. Fields the plant does
 not use are kept in the stored payload, unchecked, so a station may add fields within schema 1.
+
+A result is checked straight from its bytes (pydantic's JSON validator, which skips the fields
+the plant does not read without building them); only a payload that fails there is parsed
+again with `json` to name the problem (not JSON, not an object, schema, then the fields).
 """
 
 from __future__ import annotations
@@ -41,12 +45,18 @@ class _Lenient(BaseModel):
     model_config = ConfigDict(extra="allow", strict=True)
 
 
-class CalibrationRef(_Lenient):
+class _Checked(BaseModel):
+    """Only the fields the plant stores; the others stay in the stored text."""
+
+    model_config = ConfigDict(extra="ignore", strict=True)
+
+
+class CalibrationRef(_Checked):
     method: str
     id: int
 
 
-class FeatureIn(_Lenient):
+class FeatureIn(_Checked):
     id: int
     name: str
     kind: str
@@ -64,7 +74,7 @@ class FeatureIn(_Lenient):
     calibration: CalibrationRef | None = None
 
 
-class ResultIn(_Lenient):
+class ResultIn(_Checked):
     result_id: str = Field(pattern=r"^[A-Za-z0-9_.-]{1,128}$")
     station: str = Field(pattern=SAFE_CHUNK)
     cycle: int = Field(ge=0)
@@ -74,6 +84,12 @@ class ResultIn(_Lenient):
     finished: IsoTime | None = None
     verdict: Literal["OK", "NOK", "INCOMPLETE"]
     features: list[FeatureIn]
+
+
+class _ResultDoc(ResultIn):
+    """A whole result payload of the schema the plant reads (the fast path of `parse_result`)."""
+
+    schema_: int = Field(alias="schema", ge=SCHEMA, le=SCHEMA)  # strict: `true` is refused
 
 
 class SummaryIn(_Lenient):
@@ -93,8 +109,7 @@ class CalibrationIn(_Lenient):
 class ResultRecord:
     key: str
     result: ResultIn
-    payload: dict[str, Any]
-    text: str  # the payload as it came (stored as jsonb without dumping it again)
+    text: str  # the payload as it came (stored as it is, without dumping it again)
 
 
 @dataclass(frozen=True)
@@ -117,15 +132,10 @@ def _problems(exc: ValidationError) -> str:
 
 def load_json(key: str, payload: bytes) -> dict[str, Any]:
     """The payload as a JSON object of schema 1, else BadInput."""
-    return _load(key, payload)[0]
-
-
-def _load(key: str, payload: bytes) -> tuple[dict[str, Any], str]:
     if len(payload) > MAX_PAYLOAD_BYTES:
         raise BadInput(f"{key}: payload of {len(payload)} bytes is over {MAX_PAYLOAD_BYTES}")
     try:
-        text = payload.decode("utf-8")
-        data = json.loads(text)
+        data = json.loads(payload.decode("utf-8"))
     except (UnicodeDecodeError, json.JSONDecodeError) as exc:
         raise BadInput(f"{key}: payload is not JSON: {exc}") from None
     if not isinstance(data, dict):
@@ -135,7 +145,7 @@ def _load(key: str, payload: bytes) -> tuple[dict[str, Any], str]:
         raise BadInput(f"{key}: payload.schema: missing (the plant reads schema {SCHEMA})")
     if schema != SCHEMA or isinstance(schema, bool):
         raise BadInput(f"{key}: payload.schema: the plant reads schema {SCHEMA}, got {schema!r}")
-    return data, text
+    return data
 
 
 def parse_result(key: str, payload: bytes) -> ResultRecord:
@@ -146,11 +156,7 @@ def parse_result(key: str, payload: bytes) -> ResultRecord:
     history = len(parts) == 6 and parts[0] == "station" and parts[2:4] == ["history", "results"]
     if not (live or history):
         raise BadInput(f"{key}: not a result key (station/<id>/results/<body_id>)")
-    data, text = _load(key, payload)
-    try:
-        result = ResultIn.model_validate(data)
-    except ValidationError as exc:
-        raise BadInput(f"{key}: {_problems(exc)}") from None
+    result, text = _validate_result(key, payload)
     if result.station != parts[1]:
         raise BadInput(f"{key}: payload.station is {result.station!r}, the key says {parts[1]!r}")
     body = parts[3] if live else parts[4]
@@ -162,7 +168,22 @@ def parse_result(key: str, payload: bytes) -> ResultRecord:
     ids = [f.id for f in result.features]
     if len(ids) != len(set(ids)):
         raise BadInput(f"{key}: payload.features: a feature id appears twice")
-    return ResultRecord(key, result, data, text)
+    return ResultRecord(key, result, text)
+
+
+def _validate_result(key: str, payload: bytes) -> tuple[ResultIn, str]:
+    """The payload's fields the plant stores and its text, else BadInput naming the problem."""
+    if len(payload) > MAX_PAYLOAD_BYTES:
+        raise BadInput(f"{key}: payload of {len(payload)} bytes is over {MAX_PAYLOAD_BYTES}")
+    try:
+        return _ResultDoc.model_validate_json(payload), payload.decode("utf-8")
+    except (ValidationError, UnicodeDecodeError):
+        pass
+    data = load_json(key, payload)  # not JSON, not an object, or not schema 1: said there
+    try:
+        return ResultIn.model_validate(data), payload.decode("utf-8")
+    except ValidationError as exc:
+        raise BadInput(f"{key}: {_problems(exc)}") from None
 
 
 def parse_calibration(key: str, payload: bytes) -> CalibrationRecord:

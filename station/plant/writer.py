@@ -26,7 +26,7 @@ import psycopg
 
 from station.plant.db import Batch, PlantDb, Quarantined, Stored, utc_now
 from station.plant.keys import station_of
-from station.plant.records import BadInput, CalibrationRecord, parse
+from station.plant.records import BadInput, CalibrationRecord, ResultRecord, parse
 
 log = logging.getLogger(__name__)
 RETRY_S = (0.2, 0.5, 1.0, 2.0, 5.0)
@@ -216,7 +216,11 @@ class Writer:
                 record = (single.results or single.calibrations)[0][0]
                 reason = f"{record.key}: the database refused it: {exc}"
                 log.warning("quarantined: %s", reason)
-                payload = json.dumps(record.payload).encode()
+                payload = (
+                    record.text.encode()
+                    if isinstance(record, ResultRecord)
+                    else json.dumps(record.payload).encode()
+                )
                 q = Quarantined(record.key, payload, reason, utc_now(), station_of(record.key))
                 stored = db.store_batch(Batch(quarantine=[q]))
             new += stored.new_results

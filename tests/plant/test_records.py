@@ -54,7 +54,7 @@ def test_a_live_result_and_its_history_reply_parse_alike():
     hist = parse(K.history("results", "WSM1/sim1-000012-WSM1"), raw(RESULT))
     assert live.result == hist.result
     assert live.result.features[0].calibration.id == 3
-    assert live.payload["extra_field_of_a_newer_station"] is True
+    assert json.loads(live.text)["extra_field_of_a_newer_station"] is True  # stored as it came
 
 
 @pytest.mark.parametrize(
@@ -139,3 +139,16 @@ def test_calibrations_live_and_from_history():
         parse_calibration(
             K.calibration("r2"), raw({"schema": 1, "robot": "r1", "calibration": summary})
         )
+
+
+def test_the_json_fast_path_reads_what_the_python_path_reads():
+    """A result is checked from its bytes; the fields it yields are those of json.loads and the
+    model's Python validation, and a payload that fails there is refused all the same."""
+    from station.plant.records import ResultIn
+
+    payload = raw({**RESULT, "features": [FEATURE, {**FEATURE, "id": 8, "posture": None}]})
+    fast = parse_result(K.results("WSM1"), payload).result
+    slow = ResultIn.model_validate(json.loads(payload))
+    assert fast.model_dump(exclude={"schema_"}) == slow.model_dump()
+    with pytest.raises(BadInput, match=re.escape("payload.features.0.status")):
+        parse_result(K.results("WSM1"), raw({**RESULT, "features": [{**FEATURE, "status": 1}]}))
