@@ -1,7 +1,7 @@
 """Plant scale: stations on a Zenoh router mesh into PostgreSQL, measured as N grows.
 
 Run: .venv/bin/python -m bench.bench_plant [--stations 1,3,10,30] [--steady-min 1]
-     [--burst 50] [--writers 2] [--json PATH]
+     [--burst 50] [--burst-total 300] [--writers 2] [--json PATH]
 
 Per N: a plant router and N station routers (processes, config/zenoh/plant/), N stand-in
 stations in this process (station.plant.standin: realistic schema-1 results, 69 features, each
@@ -14,20 +14,33 @@ server, unix socket, fsync on) and two pipelines, one after the other, on the sa
 - zenoh_baseline: a bare zenoh-python subscriber process on the plant router
   (`station/*/results/**`, no parsing). Latency = publish to the sample's arrival there.
 
+Both pipelines get the same offered load from the same publishers: every result and its JSON
+bytes are made before the clock starts (a station's own CPU is not the plant's), then put.
+
 Modes: steady — every station publishes one body per minute, the stations' phases spread over
 the minute, for --steady-min minutes (N × steady_min results); burst — every station
-publishes --burst results back to back (interleaved), rate = results / (last arrival − first
-publish). Both clocks are CLOCK_REALTIME of this machine (time.time()). Keys per N and mode:
-`n{N}_{mode}_{pipeline}_{rate_per_s|latency_median_ms|latency_p99_ms|lost}`, the collector's
-CPU time per result (`..._collector_cpu_ms_per_result`), the routers' (`..._routers_cpu_ms_per_
-result`), and the rows in PostgreSQL against the results published (`..._stored_once`).
+publishes max(--burst, --burst-total / N) results back to back (interleaved). Burst rates:
+`rate_per_s` = results / (last arrival − first publish), the whole burst with the pipeline's
+start-up; `sustained_per_s` = results after the first / (last arrival − first arrival), the
+rate once rows are coming (for the collector: rows committed); `publish_per_s` = what the
+publishers offered (results / publish span): a pipeline whose rate is near it is held by the
+publishers, not by itself. Both clocks are CLOCK_REALTIME of this machine (time.time()). Keys
+per N and mode: `n{N}_{mode}_{pipeline}_{rate_per_s|sustained_per_s|publish_per_s|
+latency_median_ms|latency_p99_ms|lost}`, CPU per result (burst) or share of a core (steady) of
+the collector or bare subscriber (`..._cpu_ms_per_result`, `..._cpu_fraction`), of all routers
+(`..._routers_cpu_...`) and of the PostgreSQL server processes (`..._postgres_cpu_...`), and the
+rows in PostgreSQL against the results published (`..._stored_once`), and the samples one
+transaction of the collector took over its run (steady and burst; its counters at stop:
+`..._collector_results_per_transaction`).
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
+import re
 import signal
 import statistics
 import subprocess
@@ -45,7 +58,7 @@ from station.api.keys import StationKeys
 from station.features import load_features
 from station.plant.mesh import Mesh, wait_for
 from station.plant.pgtemp import TempCluster
-from station.plant.standin import StandInStation
+from station.plant.standin import StandInStation, encode
 from station.zenoh_session import open_session
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -58,6 +71,26 @@ def cpu_s(pid: int) -> float:
     """User + system CPU time of a process so far (s)."""
     fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
     return (int(fields[11]) + int(fields[12])) / CLK_TCK
+
+
+def postgres_cpu_s(pg: TempCluster) -> float:
+    """CPU time (s) of the cluster's server: the postmaster, its children that exited (reaped:
+    its cutime/cstime) and those that run."""
+    postmaster = int((pg.data / "postmaster.pid").read_text().split()[0])
+    total = 0
+    for entry in Path("/proc").iterdir():
+        if not entry.name.isdigit():
+            continue
+        try:
+            fields = (entry / "stat").read_text().rsplit(")", 1)[1].split()
+        except OSError:  # exited meanwhile
+            continue
+        pid, ppid = int(entry.name), int(fields[1])
+        if pid == postmaster:
+            total += sum(int(v) for v in fields[11:15])
+        elif ppid == postmaster:
+            total += int(fields[11]) + int(fields[12])
+    return total / CLK_TCK
 
 
 def percentile(values: list[float], q: float) -> float:
@@ -118,31 +151,36 @@ def publish_steady(stations: list[StandInStation], minutes: int) -> dict[str, fl
     t0 = time.monotonic()
     for offset, i in plan:
         result = stations[i].make_result()
+        payload = encode(result)
         delay = t0 + offset - time.monotonic()
         if delay > 0:
             time.sleep(delay)
         key = StationKeys(stations[i].id).results(result["body_id"])
         sent[f"{key}|{result['result_id']}"] = time.time()
-        stations[i].publish(result)
+        stations[i].publish(result, payload)
     return sent
 
 
 def publish_burst(stations: list[StandInStation], per_station: int) -> dict[str, float]:
-    results = [[s.make_result() for _ in range(per_station)] for s in stations]
+    """`per_station` results from every station, interleaved, as fast as the puts go."""
+    results = [
+        [(r, encode(r)) for r in (s.make_result() for _ in range(per_station))] for s in stations
+    ]
     sent: dict[str, float] = {}
     for k in range(per_station):
         for s, rs in zip(stations, results, strict=True):
-            r = rs[k]
+            r, payload = rs[k]
             sent[f"{StationKeys(s.id).results(r['body_id'])}|{r['result_id']}"] = time.time()
-            s.publish(r)
+            s.publish(r, payload)
     return sent
 
 
-def cpu_figures(mode: str, cpu: float, routers: float, wall: float, n: int) -> dict[str, float]:
-    """Steady: the share of one core used (cpu s / wall s); burst: CPU ms per result."""
+def cpu_figures(mode: str, cpu: dict[str, float], wall: float, n: int) -> dict[str, float]:
+    """CPU s by part ('' the pipeline's own process, 'routers_', 'postgres_'); steady: the share
+    of one core used (cpu s / wall s), burst: CPU ms per result."""
     if mode == "steady":
-        return {"cpu_fraction": cpu / wall, "routers_cpu_fraction": routers / wall}
-    return {"cpu_ms_per_result": 1e3 * cpu / n, "routers_cpu_ms_per_result": 1e3 * routers / n}
+        return {f"{part}cpu_fraction": s / wall for part, s in cpu.items()}
+    return {f"{part}cpu_ms_per_result": 1e3 * s / n for part, s in cpu.items()}
 
 
 def summarise(sent: dict[str, float], arrived: dict[str, float], mode: str) -> dict[str, Any]:
@@ -152,6 +190,9 @@ def summarise(sent: dict[str, float], arrived: dict[str, float], mode: str) -> d
         first, last = min(sent.values()), max(arrived[k] for k in sent if k in arrived)
         if mode == "burst":
             out["rate_per_s"] = len(lat) / max(last - first, 1e-6)
+            times = sorted(arrived[k] for k in sent if k in arrived)
+            out["sustained_per_s"] = (len(times) - 1) / max(times[-1] - times[0], 1e-6)
+            out["publish_per_s"] = (len(sent) - 1) / max(max(sent.values()) - first, 1e-6)
         out |= {
             "latency_median_ms": statistics.median(lat),
             "latency_p99_ms": percentile(lat, 0.99),
@@ -163,6 +204,7 @@ def summarise(sent: dict[str, float], arrived: dict[str, float], mode: str) -> d
 def run_n(
     pg: TempCluster, n: int, steady_min: int, burst: int, work: Path, writers: int
 ) -> list[dict[str, Any]]:
+    """Both pipelines on one mesh of N stations; `burst`: results per station."""
     dbname = f"bench_{n}"
     with psycopg.connect(pg.dsn, autocommit=True) as conn:
         conn.execute(f"DROP DATABASE IF EXISTS {dbname}")
@@ -197,9 +239,16 @@ def run_n(
                 wait_for(lambda: "sink ready" in (work / f"sink-{n}.log").read_text(), 30, "sink")
             wait_for(lambda: all(s.collected() for s in stations), TIMEOUT_S, "subscriptions")
             for mode in ("steady", "burst"):
+
+                def cpu_now() -> dict[str, float]:
+                    return {
+                        "": cpu_s(pid),  # noqa: B023 - called within this iteration only
+                        "routers_": sum(cpu_s(p) for p in routers),
+                        "postgres_": postgres_cpu_s(pg),
+                    }
+
                 wall0 = time.monotonic()
-                cpu0 = cpu_s(pid)
-                rcpu0 = sum(cpu_s(p) for p in routers)
+                cpu0 = cpu_now()
                 print(f"N={n} {pipeline} {mode} ...", flush=True)
                 sent = (
                     publish_steady(stations, steady_min)
@@ -228,12 +277,9 @@ def run_n(
                     arrived = {}
                     mode_keys = sent
                 run = {"stations": n, "mode": mode, "pipeline": pipeline}
+                cpu1 = cpu_now()
                 run |= cpu_figures(
-                    mode,
-                    cpu_s(pid) - cpu0,
-                    sum(cpu_s(p) for p in routers) - rcpu0,
-                    time.monotonic() - wall0,
-                    len(sent),
+                    mode, {k: cpu1[k] - cpu0[k] for k in cpu0}, time.monotonic() - wall0, len(sent)
                 )
                 if pipeline == "collector":
                     run |= summarise(sent, arrived, mode)
@@ -250,6 +296,11 @@ def run_n(
                 listener.close()
                 mesh.procs["collector"].send_signal(signal.SIGTERM)
                 mesh.procs["collector"].wait(60)
+                batches = re.findall(r"received=(\d+), .*batches=(\d+)", mesh.log("collector"))
+                if batches:  # its counters at stop: how many samples one transaction took
+                    received, transactions = (int(v) for v in batches[-1])
+                    for run in runs:
+                        run["collector_results_per_transaction"] = received / max(transactions, 1)
             else:
                 sink.send_signal(signal.SIGTERM)
                 sink.wait(60)
@@ -278,13 +329,18 @@ def figures(runs: list[dict[str, Any]]) -> dict[str, Any]:
             "results",
             "lost",
             "rate_per_s",
+            "sustained_per_s",
+            "publish_per_s",
             "latency_median_ms",
             "latency_p99_ms",
             "cpu_ms_per_result",
             "routers_cpu_ms_per_result",
             "cpu_fraction",
             "routers_cpu_fraction",
+            "postgres_cpu_ms_per_result",
+            "postgres_cpu_fraction",
             "stored_once",
+            "collector_results_per_transaction",
         ):
             if k in r:
                 out[f"{prefix}_{k}"] = r[k]
@@ -295,20 +351,26 @@ def print_table(runs: list[dict[str, Any]]) -> None:
     """One line per run; CPU: share of a core (steady) or ms per result (burst), the sink's or
     the collector's, and all routers' together."""
     head = f"{'N':>3} {'mode':<6} {'pipeline':<15} {'results':>7} {'lost':>4} {'rate/s':>8} "
-    head += f"{'median ms':>9} {'p99 ms':>8} {'cpu':>8} {'routers':>8}"
+    head += f"{'sust./s':>8} {'publ./s':>8} {'median ms':>9} {'p99 ms':>8} {'cpu':>8} "
+    head += f"{'routers':>8} {'postgres':>8}"
     print(head)
     print("-" * len(head))
     for r in runs:
         if r["mode"] == "steady":
-            cpu, routers = f"{r['cpu_fraction']:.1%}", f"{r['routers_cpu_fraction']:.1%}"
+            cpu, routers, pg = (
+                f"{r[f'{part}cpu_fraction']:.1%}" for part in ("", "routers_", "postgres_")
+            )
         else:
-            cpu = f"{r['cpu_ms_per_result']:.1f}ms"
-            routers = f"{r['routers_cpu_ms_per_result']:.1f}ms"
+            cpu, routers, pg = (
+                f"{r[f'{part}cpu_ms_per_result']:.1f}ms" for part in ("", "routers_", "postgres_")
+            )
         print(
             f"{r['stations']:>3} {r['mode']:<6} {r['pipeline']:<15} {r['results']:>7} "
             f"{r['lost']:>4} {r.get('rate_per_s', float('nan')):>8.1f} "
+            f"{r.get('sustained_per_s', float('nan')):>8.1f} "
+            f"{r.get('publish_per_s', float('nan')):>8.1f} "
             f"{r.get('latency_median_ms', float('nan')):>9.1f} "
-            f"{r.get('latency_p99_ms', float('nan')):>8.1f} {cpu:>8} {routers:>8}"
+            f"{r.get('latency_p99_ms', float('nan')):>8.1f} {cpu:>8} {routers:>8} {pg:>8}"
         )
 
 
@@ -321,6 +383,12 @@ def main() -> int:
     p.add_argument("--stations", default="1,3,10,30", help="N values, comma-separated")
     p.add_argument("--steady-min", type=int, default=1, help="steady mode duration (minutes)")
     p.add_argument("--burst", type=int, default=50, help="results per station in burst mode")
+    p.add_argument(
+        "--burst-total",
+        type=int,
+        default=300,
+        help="at least this many results per burst in all (more per station when N is small)",
+    )
     p.add_argument("--writers", type=int, default=2, help="the collector's --writers")
     args = p.parse_args()
     ns = [int(v) for v in args.stations.split(",")]
@@ -332,7 +400,8 @@ def main() -> int:
             for n in ns:
                 work = Path(tmp) / f"n{n}"
                 work.mkdir()
-                runs += run_n(pg, n, args.steady_min, args.burst, work, args.writers)
+                per_station = max(args.burst, math.ceil(args.burst_total / n))
+                runs += run_n(pg, n, args.steady_min, per_station, work, args.writers)
     finally:
         pg.stop()
     print_table(runs)

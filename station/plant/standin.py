@@ -29,6 +29,11 @@ from station.zenoh_session import selector_parameters
 ROBOTS = ("r1", "r2", "r3", "r4")
 
 
+def encode(payload: dict[str, Any]) -> bytes:
+    """A payload as the JSON bytes put on the bus."""
+    return json.dumps(payload).encode()
+
+
 def iso(t: datetime) -> str:
     return t.astimezone(UTC).isoformat(timespec="milliseconds").replace("+00:00", "Z")
 
@@ -116,11 +121,14 @@ class StandInStation:
             self.results.append(result)
         return result
 
-    def publish(self, result: dict[str, Any]) -> None:
-        self._put(keys.results(self.id, result["body_id"]), result)
+    def publish(self, result: dict[str, Any], payload: bytes | None = None) -> None:
+        """Publish a result; `payload`, if given, is its JSON already encoded (`encode`)."""
+        key = keys.results(self.id, result["body_id"])
+        data = encode(result) if payload is None else payload
+        self.session.put(key, data, encoding=zenoh.Encoding.APPLICATION_JSON)
 
     def _put(self, key: str, payload: dict[str, Any]) -> None:
-        self.session.put(key, json.dumps(payload), encoding=zenoh.Encoding.APPLICATION_JSON)
+        self.session.put(key, encode(payload), encoding=zenoh.Encoding.APPLICATION_JSON)
 
     def _feature(self, f: Any) -> dict[str, Any]:
         rng = self.rng

@@ -3,23 +3,29 @@ collector process and PostgreSQL; stand-in stations publish (station.plant.stand
 
 Every result a station made is in PostgreSQL exactly once, also after the collector and one
 station router were killed mid-run (the backfill from the station's history covers the gap),
-after a re-delivery, and with bad input on the bus, which is quarantined.
+after a re-delivery, and with bad input on the bus, which is quarantined. The restart test runs
+the router-to-router links on mutual TLS with the shipped configs (station.plant.mesh.MeshTls:
+access control at each station router, the plant router logged in as `plant`); the others on
+plain TCP.
 """
 
 from __future__ import annotations
 
 import json
 import re
+import shutil
+from collections.abc import Iterator
 from pathlib import Path
 
 import psycopg
 import pytest
 
 from station.features import load_features
-from station.plant.mesh import Mesh
+from station.plant.mesh import Mesh, MeshTls
 from station.plant.standin import StandInStation
 from station.zenoh_session import open_session
 from tests.plant.conftest import TIMEOUT_S, wait_until
+from tests.security.tls_certs import make_ca, make_cert
 
 ROOT = Path(__file__).resolve().parents[2]
 STATIONS = ("framing", "sides", "closures")
@@ -35,17 +41,20 @@ def one(dsn: str, sql: str, *args):
         return conn.execute(sql, args).fetchone()
 
 
-@pytest.fixture
-def plant(tmp_path, dsn):
-    mesh = Mesh(tmp_path, start_timeout_s=TIMEOUT_S)
+def running_plant(mesh: Mesh) -> Iterator[tuple[Mesh, dict[str, StandInStation]]]:
     sessions, stations = [], {}
     try:
-        mesh.start_plant_router()
+        if mesh.tls is None:
+            mesh.start_plant_router()
         features = load_features(ROOT / "config" / "features.toml")
         for i, sid in enumerate(STATIONS):
             endpoint = mesh.start_station_router(sid)
-            sessions.append(open_session(connect=[endpoint]))
+            sessions.append(
+                open_session(connect=[endpoint], credentials_file=mesh.station_credentials())
+            )
             stations[sid] = StandInStation(sessions[-1], sid, features, seed=i)
+        if mesh.tls is not None:  # it connects out to the station routers' TLS listeners
+            mesh.start_plant_router()
         yield mesh, stations
     finally:
         for s in stations.values():
@@ -53,6 +62,28 @@ def plant(tmp_path, dsn):
         for s in sessions:
             s.close()
         mesh.stop()
+
+
+@pytest.fixture
+def plant(tmp_path, dsn):
+    yield from running_plant(Mesh(tmp_path, start_timeout_s=TIMEOUT_S))
+
+
+@pytest.fixture(scope="module")
+def certs(tmp_path_factory) -> Path:
+    """A throwaway plant CA, the station routers' certificate and the plant router's."""
+    if shutil.which("openssl") is None:
+        pytest.skip("no openssl here")
+    tls = tmp_path_factory.mktemp("plant-certs")
+    ca = make_ca(tls, "ca")
+    make_cert(tls, ca, "router", "station-router")
+    make_cert(tls, ca, "plant-router", "plant-router")
+    return tls
+
+
+@pytest.fixture
+def tls_plant(tmp_path, dsn, certs):
+    yield from running_plant(Mesh(tmp_path, TIMEOUT_S, MeshTls(certs, STATIONS)))
 
 
 def publish_round(stations: dict[str, StandInStation]) -> None:
@@ -64,8 +95,8 @@ def made(stations: dict[str, StandInStation]) -> set[str]:
     return {r["result_id"] for s in stations.values() for r in s.results}
 
 
-def test_every_result_once_across_collector_and_router_restarts(plant, dsn):
-    mesh, stations = plant
+def test_every_result_once_across_collector_and_router_restarts(tls_plant, dsn):
+    mesh, stations = tls_plant
     publish_round(stations)  # before the collector runs: only the backfill at start brings it
     mesh.start_collector(dsn)
     for s in stations.values():
@@ -104,6 +135,7 @@ def test_every_result_once_across_collector_and_router_restarts(plant, dsn):
     (cals,) = one(dsn, "SELECT count(*) FROM calibration WHERE last_published IS NOT NULL")
     assert cals == 3 * 4
     assert "Traceback" not in mesh.log("collector")
+    assert "tls/127.0.0.1" in mesh.log("plant-router")  # the links it made
 
 
 def test_bad_input_is_quarantined_and_the_collector_lives(plant, dsn):
