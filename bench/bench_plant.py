@@ -1,7 +1,7 @@
 """Plant scale: stations on a Zenoh router mesh into PostgreSQL, measured as N grows.
 
 Run: .venv/bin/python -m bench.bench_plant [--stations 1,3,10,30] [--steady-min 1]
-     [--burst 50] [--burst-total 300] [--writers 2] [--json PATH]
+     [--burst 50] [--burst-total 300] [--writers 2] [--block] [--json PATH]
 
 Per N: a plant router and N station routers (processes, config/zenoh/plant/), N stand-in
 stations in this process (station.plant.standin: realistic schema-1 results, 69 features, each
@@ -12,7 +12,8 @@ server, unix socket, fsync on) and two pipelines, one after the other, on the sa
   (just before `put`) to the result's row committed, as seen by a LISTEN on `plant_result`
   (NOTIFY at commit, migration 0003) in this process;
 - zenoh_baseline: a bare zenoh-python subscriber process on the plant router
-  (`station/*/results/**`, no parsing). Latency = publish to the sample's arrival there.
+  (`station/*/results/**`: takes each payload's bytes, no parsing). Latency = publish to the
+  sample's arrival there.
 
 Both pipelines get the same offered load from the same publishers: every result and its JSON
 bytes are made before the clock starts (a station's own CPU is not the plant's), then put.
@@ -105,16 +106,21 @@ def sink_main(endpoint: str, out: str) -> None:
     arrivals: list[tuple[str, float]] = []
     stop = threading.Event()
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    received = [0]  # payload bytes taken into Python, as any consumer of the results must
+
+    def on_sample(sample: Any) -> None:
+        received[0] += len(sample.payload.to_bytes())
+        arrivals.append((str(sample.key_expr), time.time()))
+
     session = open_session(connect=[endpoint])
-    sub = session.declare_subscriber(
-        StationKeys("*").results("**"), lambda s: arrivals.append((str(s.key_expr), time.time()))
-    )
+    sub = session.declare_subscriber(StationKeys("*").results("**"), on_sample)
     print("sink ready", flush=True)
     count = Path(out + ".count")
     while not stop.wait(0.25):  # how many so far, for the bench to wait on
         count.write_text(str(len(arrivals)))
     sub.undeclare()
     session.close()
+    print(f"sink: {len(arrivals)} samples, {received[0]} payload bytes", flush=True)
     Path(out).write_text(json.dumps(arrivals))
 
 
@@ -202,9 +208,10 @@ def summarise(sent: dict[str, float], arrived: dict[str, float], mode: str) -> d
 
 
 def run_n(
-    pg: TempCluster, n: int, steady_min: int, burst: int, work: Path, writers: int
+    pg: TempCluster, n: int, steady_min: int, burst: int, work: Path, writers: int, block: bool
 ) -> list[dict[str, Any]]:
-    """Both pipelines on one mesh of N stations; `burst`: results per station."""
+    """Both pipelines on one mesh of N stations; `burst`: results per station; `block`: the
+    stations put with congestion control BLOCK."""
     dbname = f"bench_{n}"
     with psycopg.connect(pg.dsn, autocommit=True) as conn:
         conn.execute(f"DROP DATABASE IF EXISTS {dbname}")
@@ -218,7 +225,7 @@ def run_n(
         for i in range(n):
             sid = f"st{i + 1:02d}"
             sessions.append(open_session(connect=[mesh.start_station_router(sid)]))
-            stations.append(StandInStation(sessions[-1], sid, features, seed=i))
+            stations.append(StandInStation(sessions[-1], sid, features, seed=i, block=block))
         routers = [p.pid for name, p in mesh.procs.items() if "router" in name]
         for pipeline in ("collector", "zenoh_baseline"):
             if pipeline == "collector":
@@ -390,6 +397,11 @@ def main() -> int:
         help="at least this many results per burst in all (more per station when N is small)",
     )
     p.add_argument("--writers", type=int, default=2, help="the collector's --writers")
+    p.add_argument(
+        "--block",
+        action="store_true",
+        help="stations put results with congestion control BLOCK (default: Zenoh's DROP)",
+    )
     args = p.parse_args()
     ns = [int(v) for v in args.stations.split(",")]
     pg = TempCluster()
@@ -401,7 +413,7 @@ def main() -> int:
                 work = Path(tmp) / f"n{n}"
                 work.mkdir()
                 per_station = max(args.burst, math.ceil(args.burst_total / n))
-                runs += run_n(pg, n, args.steady_min, per_station, work, args.writers)
+                runs += run_n(pg, n, args.steady_min, per_station, work, args.writers, args.block)
     finally:
         pg.stop()
     print_table(runs)
@@ -413,6 +425,7 @@ def main() -> int:
             "runs": runs,
             "command": command,
             "writers": args.writers,
+            "congestion_control": "block" if args.block else "drop",
             "machine": machine(),
             "load_average_1_5_15": os.getloadavg(),
             "date": time.strftime("%Y-%m-%d %H:%M %Z"),

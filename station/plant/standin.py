@@ -48,8 +48,12 @@ class StandInStation:
         features: FeatureList,
         seed: int = 0,
         deviation_sigma_mm: float = 0.25,
+        block: bool = False,
     ) -> None:
+        """`block`: results put with congestion control BLOCK (wait for room in the routers'
+        queues) instead of Zenoh's default DROP, which stationd uses."""
         self.session = session
+        self.congestion = zenoh.CongestionControl.BLOCK if block else zenoh.CongestionControl.DROP
         self.id = station_id
         self.features = features
         self.rng = np.random.default_rng(seed)
@@ -125,7 +129,9 @@ class StandInStation:
         """Publish a result; `payload`, if given, is its JSON already encoded (`encode`)."""
         key = keys.results(self.id, result["body_id"])
         data = encode(result) if payload is None else payload
-        self.session.put(key, data, encoding=zenoh.Encoding.APPLICATION_JSON)
+        self.session.put(
+            key, data, encoding=zenoh.Encoding.APPLICATION_JSON, congestion_control=self.congestion
+        )
 
     def _put(self, key: str, payload: dict[str, Any]) -> None:
         self.session.put(key, encode(payload), encoding=zenoh.Encoding.APPLICATION_JSON)
