@@ -3,7 +3,9 @@
 `submit` never blocks and never touches the database: it puts the raw sample on a bounded queue.
 A full queue (the database slow or down) drops the sample, counts it and marks its station; once
 a commit has gone through and the queue is below half full again, the writer hands each marked
-station to `on_gap`, and the collector backfills it from its history. The writer thread takes
+station to `on_gap`, and the collector backfills it from its history; so does a station whose
+committed results skip a cycle (`station.plant.gaps`: a result dropped on the bus before it
+reached the collector). The writer thread takes
 whatever is queued (up to `max_batch` samples), parses it (`station.plant.records`; bad input
 goes to quarantine, logged) and commits it in one transaction, so commits batch by themselves
 under load and a lone result is committed at once. With `writers` > 1, that many threads do
@@ -25,6 +27,7 @@ from datetime import datetime
 import psycopg
 
 from station.plant.db import Batch, PlantDb, Quarantined, Stored, utc_now
+from station.plant.gaps import CycleGaps
 from station.plant.keys import station_of
 from station.plant.records import BadInput, CalibrationRecord, ResultRecord, parse
 
@@ -90,8 +93,10 @@ class Writer:
         self.on_gap = on_gap
         self.gaps: set[str] = set()
         self.counters = Counters()
+        self.cycle_gaps = CycleGaps()
         self._stop = threading.Event()
-        self._lock = threading.Lock()  # counters and gaps
+        self._lock = threading.Lock()  # counters, gaps and cycle_gaps
+        self._take_lock = threading.Lock()  # one writer takes at a time: takes in queue order
         self._threads = [
             threading.Thread(target=self._run, name=f"plant-writer-{i}", daemon=True)
             for i in range(writers)
@@ -129,41 +134,48 @@ class Writer:
             if thread.is_alive():
                 thread.join(timeout_s)
 
-    def _take(self) -> list[Sample]:
-        try:
-            first = self.queue.get(timeout=0.2)
-        except queue.Empty:
-            return []
-        samples = [first]
-        while len(samples) < self.max_batch:
+    def _take(self) -> tuple[list[Sample], int]:
+        """What is queued (up to max_batch) and its take number; ([], 0) after 0.2 s idle."""
+        with self._take_lock:
             try:
-                samples.append(self.queue.get_nowait())
+                first = self.queue.get(timeout=0.2)
             except queue.Empty:
-                break
-        return samples
+                return [], 0
+            samples = [first]
+            while len(samples) < self.max_batch:
+                try:
+                    samples.append(self.queue.get_nowait())
+                except queue.Empty:
+                    break
+            with self._lock:
+                self.counters.received += len(samples)
+                return samples, self.cycle_gaps.take()
 
     def _run(self) -> None:
         db: list[PlantDb | None] = [None]  # this thread's connection, (re)opened by _commit
         try:
             while True:
-                samples = self._take()
+                samples, take = self._take()
                 if not samples:
                     if self._stop.is_set():
                         return
                     continue
-                with self._lock:
-                    self.counters.received += len(samples)
                 batch = to_batch(samples)
                 stored = self._commit(db, batch)
                 if stored is None:  # stopping while the database is down: backfilled later
                     return
-                self._count(stored)
+                cycles = [(r.result.station, r.result.cycle) for r, _, _ in batch.results]
+                self._count(stored, take, cycles)
         finally:
             if db[0] is not None:
                 db[0].close()
 
-    def _count(self, stored: Stored) -> None:
+    def _count(self, stored: Stored, take: int, cycles: list[tuple[str, int]]) -> None:
         with self._lock:
+            skipped = self.cycle_gaps.committed(take, cycles)
+            if skipped:
+                log.warning("cycles missed on the bus at %s: backfilling", ", ".join(skipped))
+                self.gaps.update(skipped)
             c = self.counters
             c.batches += 1
             c.stored += len(stored.new_results)

@@ -285,3 +285,22 @@ def test_an_outage_longer_than_a_history_page_is_paged_back(plant, dsn):
     ]
     assert queued[-1] == 35 + 4  # each result once (pages do not overlap), the calibrations
     assert "Traceback" not in mesh.log("collector")
+
+
+def test_a_result_missed_on_the_bus_is_backfilled_when_the_next_cycle_arrives(plant, dsn):
+    """No periodic backfill: the cycle number that jumps (a put dropped before it reached the
+    collector) makes the collector backfill the station."""
+    mesh, stations = plant
+    mesh.start_collector(dsn)
+    s = stations["sides"]
+    wait_until(s.collected, "the collector's subscription")
+    first = s.make_result()  # the live path end to end first (see the bad input test)
+    wait_until(lambda: s.publish(first) or stored(dsn) == [first["result_id"]], "a first result")
+    lost = s.make_result()  # stored at the station, never published (a dropped sample)
+    after = s.make_result()
+    s.publish(after)
+    wanted = {first["result_id"], lost["result_id"], after["result_id"]}
+    wait_until(lambda: set(stored(dsn)) == wanted, "the missed cycle")
+    assert "cycles missed on the bus at sides" in mesh.log("collector")
+    (backfill,) = one(dsn, "SELECT source FROM result WHERE result_id = %s", lost["result_id"])
+    assert backfill == "backfill"
