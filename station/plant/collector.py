@@ -9,7 +9,9 @@
   or process went down — and when the writer had to drop one of its samples (queue full).
   The results are asked for a page at a time (`?limit=<page>;before=<oldest of the last
   page>`); the ones not yet in PostgreSQL are queued, and paging stops at the first page that
-  holds no new result or is not full, so an outage of any length is filled in. The replies go
+  holds no new result or is not full, so an outage of any length is filled in. A backfill
+  asked for because the station's cycle numbers skipped (the writer's `on_gap` with a cycle)
+  also pages on until it has reached that cycle. The replies go
   through the same queue; `on conflict do nothing` keeps what was stored once.
 - Answers `plant/history/**` (docs/plant.md) from its own read connection, off the Zenoh
   thread.
@@ -28,14 +30,26 @@ from typing import Any
 
 import psycopg
 import zenoh
+from pydantic import BaseModel, ValidationError
 
 from station.api.keys import HISTORY_LIMIT_DEFAULT, HISTORY_LIMIT_MAX
 from station.plant import keys
 from station.plant.db import PlantDb, utc_now
-from station.plant.writer import Sample, Writer
+from station.plant.writer import Sample, Writer, deepest
 
 log = logging.getLogger(__name__)
 MAX_LIMIT = 1000
+
+
+class _Cycle(BaseModel):
+    cycle: int  # of a history reply, to know how far back a page reaches
+
+
+def _cycle_of(payload: bytes) -> int | None:
+    try:
+        return _Cycle.model_validate_json(payload).cycle
+    except ValidationError:  # the writer quarantines it with the reason
+        return None
 
 
 def _dumps(payload: dict[str, Any]) -> str:
@@ -66,7 +80,7 @@ class Collector:
         self.backfills = 0
         self._entities: list[Any] = []
         self._wanted: queue.Queue[str | None] = queue.Queue()
-        self._pending: set[str] = set()
+        self._pending: dict[str, int | None] = {}  # station -> the cycle to reach, if any
         self._lock = threading.Lock()
         self._stop = threading.Event()
         self._backfiller = threading.Thread(target=self._backfill_loop, name="plant-backfill")
@@ -133,12 +147,14 @@ class Collector:
 
     # --- backfill ---------------------------------------------------------------------------
 
-    def request_backfill(self, station: str) -> None:
-        """Queue a backfill of `station` (once, however often it is asked while pending)."""
+    def request_backfill(self, station: str, through_cycle: int | None = None) -> None:
+        """Queue a backfill of `station` (once, however often it is asked while pending),
+        paging back at least to `through_cycle` if given."""
         with self._lock:
             if station in self._pending:
+                self._pending[station] = deepest(self._pending[station], through_cycle)
                 return
-            self._pending.add(station)
+            self._pending[station] = through_cycle
         self._wanted.put(station)
 
     def _backfill_loop(self) -> None:
@@ -147,26 +163,27 @@ class Collector:
             if station is None or self._stop.is_set():
                 return
             with self._lock:
-                self._pending.discard(station)
+                through_cycle = self._pending.pop(station, None)
             try:
-                n = self.backfill(station)
+                n = self.backfill(station, through_cycle)
                 log.info("station %s: %d history records queued", station, n)
             except Exception:  # a station that does not answer must not stop the others
                 log.exception("backfill of %s failed", station)
 
-    def backfill(self, station: str) -> int:
+    def backfill(self, station: str, through_cycle: int | None = None) -> int:
         """Query the station's history; the records to store are queued as 'backfill'
         samples. Returns how many were queued."""
-        n = self._backfill_results(station)
+        n = self._backfill_results(station, through_cycle)
         for reply in self._history(keys.history_calibration(station)):
             self.writer.submit(Sample(*reply, "backfill", utc_now()))
             n += 1
         self.backfills += 1
         return n
 
-    def _backfill_results(self, station: str) -> int:
-        """Page back through the station's results until a page brings nothing new or is the
-        last; queue the results PostgreSQL does not hold."""
+    def _backfill_results(self, station: str, through_cycle: int | None) -> int:
+        """Page back through the station's results until a page brings nothing new (and
+        reaches `through_cycle`, if given) or is the last; queue the results PostgreSQL does
+        not hold."""
         n, before = 0, None
         while not self._stop.is_set():
             page = self._history(keys.history_results_page(station, self.backfill_page, before))
@@ -176,7 +193,11 @@ class Collector:
                 if known is None or key.rsplit("/", 1)[1] not in known:
                     self.writer.submit(Sample(key, payload, "backfill", utc_now()))
                     n += 1
-            if known is None or len(page) < self.backfill_page or not set(ids) - known:
+            if known is None or len(page) < self.backfill_page:
+                break
+            cycles = [c for c in (_cycle_of(p) for _, p in page) if c is not None]
+            reached = through_cycle is None or not cycles or min(cycles) <= through_cycle
+            if reached and not set(ids) - known:
                 break
             before = ids[-1]  # replies come newest first: page back from the oldest
         return n

@@ -5,10 +5,11 @@ default congestion control is dropped where a router's queue is full, and nothin
 subscriber; a cycle number that jumps does. `CycleGaps` is fed the results of each committed
 transaction of the collector's writers, tagged with the order in which the writers took their
 batches (a batch taken earlier may still be in another writer's hands and hold the missing
-cycle), and names the stations whose missing cycles no earlier batch can bring any more: the
-collector backfills those from their history. A station's first result seen, a cycle that goes
-down (a new store) and a cycle that ends without a result (aborted) are not errors; the last
-costs one history page. Pure and not thread-safe: the writer calls it under its lock.
+cycle), and names the stations whose missing cycles no earlier batch can bring any more, each
+with the oldest such cycle: the collector backfills those from their history, that far back. A
+station's first result seen, a cycle that goes down (a new store) and a cycle that ends without
+a result (aborted) are not errors; the last costs a backfill down to it. Pure and not
+thread-safe: the writer calls it under its lock.
 """
 
 from __future__ import annotations
@@ -25,7 +26,7 @@ class CycleGaps:
         self._newest: dict[str, int] = {}
         self._missing: dict[str, dict[int, int]] = {}  # station -> cycle -> take it was seen at
         self._in_flight: set[int] = set()
-        self._now: set[str] = set()  # flagged by a jump too long to track
+        self._now: dict[str, int] = {}  # flagged by a jump too long to track: its first cycle
         self._taken = 0
 
     def take(self) -> int:
@@ -34,9 +35,9 @@ class CycleGaps:
         self._in_flight.add(self._taken)
         return self._taken
 
-    def committed(self, take: int, results: Iterable[tuple[str, int]]) -> list[str]:
-        """The batch `take` was written (or given up) with these (station, cycle); the stations
-        with a cycle missing that no batch still in flight was taken before."""
+    def committed(self, take: int, results: Iterable[tuple[str, int]]) -> dict[str, int]:
+        """The batch `take` was written with these (station, cycle); the stations with a cycle
+        missing that no batch still in flight was taken before, and the oldest such cycle."""
         self._in_flight.discard(take)
         for station, cycle in results:
             newest = self._newest.get(station)
@@ -45,19 +46,19 @@ class CycleGaps:
                 self._newest[station] = cycle  # first seen, or a new cycle counter
             elif cycle > newest + 1 + MAX_TRACKED:
                 self._newest[station] = cycle
-                self._now.add(station)
+                self._now[station] = min(self._now.get(station, newest + 1), newest + 1)
             elif cycle > newest:
                 missing.update(dict.fromkeys(range(newest + 1, cycle), take))
                 self._newest[station] = cycle
             else:
                 missing.pop(cycle, None)
         oldest = min(self._in_flight, default=self._taken + 1)
-        flagged = set(self._now)
+        flagged = dict(self._now)
         self._now.clear()
         for station, missing in self._missing.items():
             settled = [c for c, seen in missing.items() if seen < oldest]
             for c in settled:
                 del missing[c]
             if settled:
-                flagged.add(station)
-        return sorted(flagged)
+                flagged[station] = min(flagged.get(station, settled[0]), *settled)
+        return dict(sorted(flagged.items()))

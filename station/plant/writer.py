@@ -5,13 +5,13 @@ A full queue (the database slow or down) drops the sample, counts it and marks i
 a commit has gone through and the queue is below half full again, the writer hands each marked
 station to `on_gap`, and the collector backfills it from its history; so does a station whose
 committed results skip a cycle (`station.plant.gaps`: a result dropped on the bus before it
-reached the collector). The writer thread takes
-whatever is queued (up to `max_batch` samples), parses it (`station.plant.records`; bad input
-goes to quarantine, logged) and commits it in one transaction, so commits batch by themselves
-under load and a lone result is committed at once. With `writers` > 1, that many threads do
-this side by side, each on its own connection (one parses while another's transaction runs in
-PostgreSQL). A database that fails is retried with the same batch, reconnecting, until it
-answers.
+reached the collector), with the oldest cycle missing, so the backfill pages back that far. The
+writer thread takes whatever is queued (up to `max_batch` samples), parses it
+(`station.plant.records`; bad input goes to quarantine, logged) and commits it in one
+transaction, so commits batch by themselves under load and a lone result is committed at once.
+With `writers` > 1, that many threads do this side by side, each on its own connection (one
+parses while another's transaction runs in PostgreSQL). A database that fails is retried with
+the same batch, reconnecting, until it answers.
 """
 
 from __future__ import annotations
@@ -55,6 +55,11 @@ class Counters:
     db_errors: int = 0
 
 
+def deepest(a: int | None, b: int | None) -> int | None:
+    """The older of two cycles to backfill down to (None: no bound known)."""
+    return b if a is None else a if b is None else min(a, b)
+
+
 def to_batch(samples: list[Sample]) -> Batch:
     """Parse the samples (pure): records and quarantine entries."""
     batch = Batch()
@@ -82,7 +87,7 @@ class Writer:
         dsn: str,
         max_batch: int = 500,
         queue_size: int = 10_000,
-        on_gap: Callable[[str], None] | None = None,
+        on_gap: Callable[[str, int | None], None] | None = None,
         writers: int = 2,
     ) -> None:
         if writers < 1:
@@ -91,7 +96,7 @@ class Writer:
         self.max_batch = max_batch
         self.queue: queue.Queue[Sample] = queue.Queue(queue_size)
         self.on_gap = on_gap
-        self.gaps: set[str] = set()
+        self.gaps: dict[str, int | None] = {}  # station -> oldest cycle missing, if known
         self.counters = Counters()
         self.cycle_gaps = CycleGaps()
         self._stop = threading.Event()
@@ -123,7 +128,7 @@ class Writer:
             log.warning("writer queue full: %s dropped (backfill will fetch it)", sample.key)
             if station is not None:
                 with self._lock:
-                    self.gaps.add(station)
+                    self._mark(station, None)
             return False
         return True
 
@@ -173,21 +178,25 @@ class Writer:
     def _count(self, stored: Stored, take: int, cycles: list[tuple[str, int]]) -> None:
         with self._lock:
             skipped = self.cycle_gaps.committed(take, cycles)
-            if skipped:
-                log.warning("cycles missed on the bus at %s: backfilling", ", ".join(skipped))
-                self.gaps.update(skipped)
+            for station, cycle in skipped.items():
+                log.warning("%s: cycle %d and maybe others missed on the bus", station, cycle)
+                self._mark(station, cycle)
             c = self.counters
             c.batches += 1
             c.stored += len(stored.new_results)
             c.duplicates += stored.duplicate_results
             c.calibrations += stored.calibrations
             c.quarantined += stored.quarantined
-            gaps = []
+            gaps: dict[str, int | None] = {}
             if self.gaps and self.queue.qsize() < self.queue.maxsize // 2:
-                gaps, self.gaps = sorted(self.gaps), set()
-        for station in gaps:
+                gaps, self.gaps = self.gaps, {}
+        for station, down_to in sorted(gaps.items()):
             if self.on_gap is not None:
-                self.on_gap(station)
+                self.on_gap(station, down_to)
+
+    def _mark(self, station: str, cycle: int | None) -> None:
+        """Backfill `station` (down to `cycle`, if given) once commits go through."""
+        self.gaps[station] = deepest(self.gaps.get(station), cycle)
 
     def _commit(self, db: list[PlantDb | None], batch: Batch) -> Stored | None:
         attempt = 0

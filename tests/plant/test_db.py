@@ -98,7 +98,7 @@ def test_the_writer_quarantines_what_the_database_refuses(dsn):
 
 def test_a_full_queue_drops_and_asks_for_a_backfill_once_there_is_room(dsn):
     gaps: list[str] = []
-    writer = Writer(dsn, queue_size=2, on_gap=gaps.append)
+    writer = Writer(dsn, queue_size=2, on_gap=lambda station, _cycle: gaps.append(station))
     results = [{**RESULT, "result_id": f"r{i}"} for i in range(3)]
     accepted = [writer.submit(sample(K.results("WSM1"), r)) for r in results]
     assert accepted == [True, True, False]

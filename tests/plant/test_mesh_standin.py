@@ -301,6 +301,25 @@ def test_a_result_missed_on_the_bus_is_backfilled_when_the_next_cycle_arrives(pl
     s.publish(after)
     wanted = {first["result_id"], lost["result_id"], after["result_id"]}
     wait_until(lambda: set(stored(dsn)) == wanted, "the missed cycle")
-    assert "cycles missed on the bus at sides" in mesh.log("collector")
+    assert "sides: cycle 2 and maybe others missed on the bus" in mesh.log("collector")
     (backfill,) = one(dsn, "SELECT source FROM result WHERE result_id = %s", lost["result_id"])
     assert backfill == "backfill"
+
+
+def test_a_result_missed_deeper_than_a_history_page_is_paged_back_to(plant, dsn):
+    """The missed cycle ends up 15 results behind the newest, history pages hold 10: found
+    whether the backfill starts before the newest page is committed or after (the paging
+    rule itself: tests/plant/test_backfill_pages.py)."""
+    mesh, stations = plant
+    mesh.start_collector(dsn, "--backfill-page", "10")
+    s = stations["sides"]
+    wait_until(s.collected, "the collector's subscription")
+    first = s.make_result()
+    wait_until(lambda: s.publish(first) or stored(dsn) == [first["result_id"]], "a first result")
+    lost = s.make_result()  # never published
+    later = [s.make_result() for _ in range(15)]
+    for r in later:
+        s.publish(r)
+    wanted = {r["result_id"] for r in [first, lost, *later]}
+    wait_until(lambda: set(stored(dsn)) == wanted, "the missed cycle, two pages back")
+    assert "sides: cycle 2 and maybe others missed on the bus" in mesh.log("collector")
