@@ -30,7 +30,8 @@ per N and mode: `n{N}_{mode}_{pipeline}_{rate_per_s|sustained_per_s|publish_per_
 latency_median_ms|latency_p99_ms|lost}`, CPU per result (burst) or share of a core (steady) of
 the collector or bare subscriber (`..._cpu_ms_per_result`, `..._cpu_fraction`), of all routers
 (`..._routers_cpu_...`) and of the PostgreSQL server processes (`..._postgres_cpu_...`), and the
-rows in PostgreSQL against the results published (`..._stored_once`), and the samples one
+rows in PostgreSQL against the results published (`..._stored_once`) and how many of them came
+by a backfill rather than live (`..._backfilled`), and the samples one
 transaction of the collector took over its run (steady and burst; its counters at stop:
 `..._collector_results_per_transaction`).
 """
@@ -292,10 +293,13 @@ def run_n(
                     run |= summarise(sent, arrived, mode)
                     with psycopg.connect(dsn) as conn:
                         ids = [k.split("|")[1] for k in sent]
-                        (rows,) = conn.execute(
-                            "SELECT count(*) FROM result WHERE result_id = ANY(%s)", (ids,)
+                        rows, backfilled = conn.execute(
+                            "SELECT count(*), count(*) FILTER (WHERE source = 'backfill') "
+                            "FROM result WHERE result_id = ANY(%s)",
+                            (ids,),
                         ).fetchone()
                     run["stored_once"] = rows == len(sent)
+                    run["backfilled"] = backfilled
                 else:
                     run["_sent"] = mode_keys
                 runs.append(run)
@@ -347,6 +351,7 @@ def figures(runs: list[dict[str, Any]]) -> dict[str, Any]:
             "postgres_cpu_ms_per_result",
             "postgres_cpu_fraction",
             "stored_once",
+            "backfilled",
             "collector_results_per_transaction",
         ):
             if k in r:
