@@ -3,23 +3,29 @@ collector process and PostgreSQL; stand-in stations publish (station.plant.stand
 
 Every result a station made is in PostgreSQL exactly once, also after the collector and one
 station router were killed mid-run (the backfill from the station's history covers the gap),
-after a re-delivery, and with bad input on the bus, which is quarantined.
+after a re-delivery, and with bad input on the bus, which is quarantined. The restart test runs
+the router-to-router links on mutual TLS with the shipped configs (station.plant.mesh.MeshTls:
+access control at each station router, the plant router logged in as `plant`); the others on
+plain TCP.
 """
 
 from __future__ import annotations
 
 import json
 import re
+import shutil
+from collections.abc import Iterator
 from pathlib import Path
 
 import psycopg
 import pytest
 
 from station.features import load_features
-from station.plant.mesh import Mesh
+from station.plant.mesh import Mesh, MeshTls
 from station.plant.standin import StandInStation
 from station.zenoh_session import open_session
 from tests.plant.conftest import TIMEOUT_S, wait_until
+from tests.security.tls_certs import make_ca, make_cert
 
 ROOT = Path(__file__).resolve().parents[2]
 STATIONS = ("framing", "sides", "closures")
@@ -35,17 +41,20 @@ def one(dsn: str, sql: str, *args):
         return conn.execute(sql, args).fetchone()
 
 
-@pytest.fixture
-def plant(tmp_path, dsn):
-    mesh = Mesh(tmp_path, start_timeout_s=TIMEOUT_S)
+def running_plant(mesh: Mesh) -> Iterator[tuple[Mesh, dict[str, StandInStation]]]:
     sessions, stations = [], {}
     try:
-        mesh.start_plant_router()
+        if mesh.tls is None:
+            mesh.start_plant_router()
         features = load_features(ROOT / "config" / "features.toml")
         for i, sid in enumerate(STATIONS):
             endpoint = mesh.start_station_router(sid)
-            sessions.append(open_session(connect=[endpoint]))
+            sessions.append(
+                open_session(connect=[endpoint], credentials_file=mesh.station_credentials())
+            )
             stations[sid] = StandInStation(sessions[-1], sid, features, seed=i)
+        if mesh.tls is not None:  # it connects out to the station routers' TLS listeners
+            mesh.start_plant_router()
         yield mesh, stations
     finally:
         for s in stations.values():
@@ -53,6 +62,28 @@ def plant(tmp_path, dsn):
         for s in sessions:
             s.close()
         mesh.stop()
+
+
+@pytest.fixture
+def plant(tmp_path, dsn):
+    yield from running_plant(Mesh(tmp_path, start_timeout_s=TIMEOUT_S))
+
+
+@pytest.fixture(scope="module")
+def certs(tmp_path_factory) -> Path:
+    """A throwaway plant CA, the station routers' certificate and the plant router's."""
+    if shutil.which("openssl") is None:
+        pytest.skip("no openssl here")
+    tls = tmp_path_factory.mktemp("plant-certs")
+    ca = make_ca(tls, "ca")
+    make_cert(tls, ca, "router", "station-router")
+    make_cert(tls, ca, "plant-router", "plant-router")
+    return tls
+
+
+@pytest.fixture
+def tls_plant(tmp_path, dsn, certs):
+    yield from running_plant(Mesh(tmp_path, TIMEOUT_S, MeshTls(certs, STATIONS)))
 
 
 def publish_round(stations: dict[str, StandInStation]) -> None:
@@ -64,8 +95,8 @@ def made(stations: dict[str, StandInStation]) -> set[str]:
     return {r["result_id"] for s in stations.values() for r in s.results}
 
 
-def test_every_result_once_across_collector_and_router_restarts(plant, dsn):
-    mesh, stations = plant
+def test_every_result_once_across_collector_and_router_restarts(tls_plant, dsn):
+    mesh, stations = tls_plant
     publish_round(stations)  # before the collector runs: only the backfill at start brings it
     mesh.start_collector(dsn)
     for s in stations.values():
@@ -104,6 +135,7 @@ def test_every_result_once_across_collector_and_router_restarts(plant, dsn):
     (cals,) = one(dsn, "SELECT count(*) FROM calibration WHERE last_published IS NOT NULL")
     assert cals == 3 * 4
     assert "Traceback" not in mesh.log("collector")
+    assert "tls/127.0.0.1" in mesh.log("plant-router")  # the links it made
 
 
 def test_bad_input_is_quarantined_and_the_collector_lives(plant, dsn):
@@ -253,3 +285,41 @@ def test_an_outage_longer_than_a_history_page_is_paged_back(plant, dsn):
     ]
     assert queued[-1] == 35 + 4  # each result once (pages do not overlap), the calibrations
     assert "Traceback" not in mesh.log("collector")
+
+
+def test_a_result_missed_on_the_bus_is_backfilled_when_the_next_cycle_arrives(plant, dsn):
+    """No periodic backfill: the cycle number that jumps (a put dropped before it reached the
+    collector) makes the collector backfill the station."""
+    mesh, stations = plant
+    mesh.start_collector(dsn)
+    s = stations["sides"]
+    wait_until(s.collected, "the collector's subscription")
+    first = s.make_result()  # the live path end to end first (see the bad input test)
+    wait_until(lambda: s.publish(first) or stored(dsn) == [first["result_id"]], "a first result")
+    lost = s.make_result()  # stored at the station, never published (a dropped sample)
+    after = s.make_result()
+    s.publish(after)
+    wanted = {first["result_id"], lost["result_id"], after["result_id"]}
+    wait_until(lambda: set(stored(dsn)) == wanted, "the missed cycle")
+    assert "sides: cycle 2 and maybe others missed on the bus" in mesh.log("collector")
+    (backfill,) = one(dsn, "SELECT source FROM result WHERE result_id = %s", lost["result_id"])
+    assert backfill == "backfill"
+
+
+def test_a_result_missed_deeper_than_a_history_page_is_paged_back_to(plant, dsn):
+    """The missed cycle ends up 15 results behind the newest, history pages hold 10: found
+    whether the backfill starts before the newest page is committed or after (the paging
+    rule itself: tests/plant/test_backfill_pages.py)."""
+    mesh, stations = plant
+    mesh.start_collector(dsn, "--backfill-page", "10")
+    s = stations["sides"]
+    wait_until(s.collected, "the collector's subscription")
+    first = s.make_result()
+    wait_until(lambda: s.publish(first) or stored(dsn) == [first["result_id"]], "a first result")
+    lost = s.make_result()  # never published
+    later = [s.make_result() for _ in range(15)]
+    for r in later:
+        s.publish(r)
+    wanted = {r["result_id"] for r in [first, lost, *later]}
+    wait_until(lambda: set(stored(dsn)) == wanted, "the missed cycle, two pages back")
+    assert "sides: cycle 2 and maybe others missed on the bus" in mesh.log("collector")
