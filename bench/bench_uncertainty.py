@@ -23,10 +23,17 @@ stated. Keys per method m (method1, method2c):
   `m_uncertainty_cpu_ms_per_feature_first` / `_later`: CPU per feature, measured apart after
   the last body (a fresh per-robot object, then again with its per-posture part cached).
 
-`--check-sensor-on-target` instead checks one term against the truth: method 1's H_g_s
-(sphere plate, keys, the arm's nests; shared by all postures of a robot) at every feature's
-point in S, keys `method1_H_g_s_error_rms_mm` (true error, 3D RMS over all features) and
-`method1_H_g_s_predicted_rms_mm` (√ of the mean trace of its stored covariance there).
+`--check-chain` (alias `--check-sensor-on-target`) instead checks each term of method 1's
+covariance against the truth, `--calibrations` method-1 calibrations, no body: at every
+feature's point, the calibrated transform of one term (the others true) against the world's,
+3D RMS over all features (`method1_<term>_error_rms_mm`) against √ of the mean trace of the
+term's covariance there (`method1_<term>_predicted_rms_mm`), and their `_ratio` (1 when the
+term is right). Terms: `body_frame` (H_w_t, fiducials), `target_nests` (H_t_g(j), the
+tracker's nests with the robot at posture j, against the target's true pose at those very
+shots), `H_g_s` (the bench chain) and each of its four measurements alone (`H_a_s`,
+`H_a_k_sensor`, `H_a_g`, `H_a_k_target`), and `chain`: the stored H_w_s(j) against the true
+target pose at its shots times the true H_g_s (the whole calibration, the robot's later
+stops left out).
 
 `--check-robot` checks method 1's robot term against the world (no calibration, no station):
 per feature, the world's robot at the feature's measuring posture (config/sim/programs.toml)
@@ -50,9 +57,18 @@ from typing import Any
 
 import numpy as np
 
+from bench.bench_method1_chain import BENCH_PIECES
 from bench.common import parser, report
 from bench.harness import ROOT, BenchStation, feature_errors
-from station.calibration.covariance import skew
+from station.calibration.covariance import (
+    fiducial_covariance,
+    residual_sigma,
+    sensor_on_target_covariance,
+    sensor_on_target_pieces,
+    skew,
+    target_nests_covariance,
+)
+from station.calibration.method1 import sensor_on_target
 from station.geometry import invert, transform_points
 from station.quality.feature_uncertainty import ChainUncertainty
 from station.quality.uncertainty import coverage
@@ -141,31 +157,120 @@ def cpu_per_feature(
     return out[0], out[1]
 
 
-async def check_sensor_on_target(world: Path) -> dict[str, float]:
-    """Method 1's H_g_s (sphere plate, keys, the arm's nests) against the world's truth: per
-    robot the error of inv(H_k_g) · H_k_s at each of its features' points in S against the
-    stored covariance of H_g_s there (one calibration, no body)."""
+CHAIN_TERMS = ("body_frame", "target_nests", "H_g_s", *BENCH_PIECES, "chain")
+
+
+async def check_chain(world: Path, calibrations: int) -> dict[str, float]:
+    """Each term of method 1's covariance against the world's truth at the time it was
+    measured (module docstring): `calibrations` calibrations, no body."""
     async with BenchStation(time_scale=0.001, bodies=1, world=world) as st:
         robots = [r.name for r in st.config.robots]
-        record, _ = await st.calibrate("posture", robots)
         w = st.cell.world
-        sq, pred = [], []
-        for robot in robots:
-            r = record["robots"][robot]
-            H_true = invert(w.H_k_g) @ w.robot(robot).H_k_s
-            H_cal = np.array(r["H_g_s"])
-            cov = np.array(record["covariance"]["robots"][robot]["H_g_s"])
-            for f in st.features.for_robot(robot):
-                H_w_s = np.array(r["postures"][str(f.posture)]["H_w_s"])
-                p_s = transform_points(invert(H_w_s), f.nominal)
-                e = transform_points(H_cal, p_s) - transform_points(H_true, p_s)
-                J = np.hstack([-skew(p_s), np.eye(3)])
-                sq.append(float(e @ e))
-                pred.append(float(np.trace(J @ cov @ J.T)))
-        return {
-            "method1_H_g_s_error_rms_mm": float(np.sqrt(np.mean(sq))),
-            "method1_H_g_s_predicted_rms_mm": float(np.sqrt(np.mean(pred))),
-        }
+        seen = _TargetPoses(w)
+        sq: dict[str, list[float]] = {t: [] for t in CHAIN_TERMS}
+        pred: dict[str, list[float]] = {t: [] for t in CHAIN_TERMS}
+        for _ in range(calibrations):
+            seen.clear()
+            record, _ = await st.calibrate("posture", robots)
+            cell = st.station.calibration_cell()
+            H_w_t = np.array(record["H_w_t"])
+            cov_w_t = fiducial_covariance(H_w_t, record["fiducial_residuals_mm"], cell)
+            sigma_plate = residual_sigma(
+                r["plate_residuals_mm"].values() for r in record["robots"].values()
+            )
+            for k, robot in enumerate(sorted(robots)):
+                r, truth = record["robots"][robot], w.robot(robot)
+                pieces = sensor_on_target_pieces(record, cell, robot, sigma_plate, seed=2 * k)
+                cov_t_g, _ = target_nests_covariance(r, cell)
+                cov_g_s = np.array(record["covariance"]["robots"][robot]["H_g_s"])
+                H_g_s_true = invert(w.H_k_g) @ truth.H_k_s
+                H_g_s = np.array(r["H_g_s"])
+                bench = w.config.bench
+                true_pieces = {
+                    "H_a_s": bench.H_a_s.H,
+                    "H_a_k_sensor": bench.H_a_s.H @ invert(truth.H_k_s),
+                    "H_a_g": bench.H_a_g.H,
+                    "H_a_k_target": bench.H_a_g.H @ invert(w.H_k_g),
+                }
+                alone = {
+                    piece: sensor_on_target(**dict(true_pieces, **{piece: np.array(r[piece])}))
+                    for piece in BENCH_PIECES
+                }
+                poses = seen.per_posture(robot, cell.posed_postures(robot))
+                for f in st.features.for_robot(robot):
+                    posture = r["postures"][str(f.posture)]
+                    H_w_g_true = poses[f.posture]
+                    H_t_g, H_w_s = np.array(posture["H_t_g"]), np.array(posture["H_w_s"])
+                    p_s = transform_points(invert(H_w_s), f.nominal)
+                    p_g = transform_points(H_g_s, p_s)
+                    p_t = transform_points(H_t_g, p_g)
+                    H_t_g_true = invert(w.H_w_t) @ H_w_g_true
+                    cases = {
+                        "body_frame": (H_w_t, w.H_w_t, p_t, cov_w_t),
+                        "target_nests": (H_t_g, H_t_g_true, p_g, cov_t_g),
+                        "H_g_s": (H_g_s, H_g_s_true, p_s, cov_g_s),
+                        "chain": (
+                            H_w_s,
+                            H_w_g_true @ H_g_s_true,
+                            p_s,
+                            np.array(
+                                record["covariance"]["robots"][robot]["postures"][str(f.posture)]
+                            ),
+                        ),
+                    }
+                    for piece in BENCH_PIECES:
+                        cases[piece] = (
+                            alone[piece].H_g_s,
+                            H_g_s_true,
+                            p_s,
+                            sensor_on_target_covariance(r, pieces, only=piece),
+                        )
+                    for term, (H, H_true, p, cov) in cases.items():
+                        e = transform_points(H, p) - transform_points(H_true, p)
+                        J = np.hstack([-skew(p), np.eye(3)])
+                        sq[term].append(float(e @ e))
+                        pred[term].append(float(np.trace(J @ cov @ J.T)))
+        out: dict[str, float] = {"calibrations": float(calibrations)}
+        for term in CHAIN_TERMS:
+            true_rms, pred_rms = np.sqrt(np.mean(sq[term])), np.sqrt(np.mean(pred[term]))
+            out[f"method1_{term}_error_rms_mm"] = float(true_rms)
+            out[f"method1_{term}_predicted_rms_mm"] = float(pred_rms)
+            out[f"method1_{term}_ratio"] = float(true_rms / pred_rms)
+        return out
+
+
+class _TargetPoses:
+    """The world's true target pose at each of the tracker's shots while a robot carries it,
+    grouped by the robot's stops (the bench's view of the truth; the station never reads it)."""
+
+    def __init__(self, world: Any) -> None:
+        self.stops: dict[str, list[list[np.ndarray]]] = {}
+        robot_at, tracker_measure = world.robot_at, world.tracker_measure
+
+        def at(name: str, q: np.ndarray) -> np.ndarray:
+            self.stops.setdefault(name, []).append([])
+            return robot_at(name, q)  # type: ignore[no-any-return]
+
+        def measure() -> tuple[np.ndarray, np.ndarray]:
+            where, name = world.target_at
+            if where == "robot" and world.smr_at and world.smr_at[0] == "target_nest":
+                self.stops[name][-1].append(world.H_w_g())
+            return tracker_measure()  # type: ignore[no-any-return]
+
+        world.robot_at, world.tracker_measure = at, measure
+
+    def clear(self) -> None:
+        self.stops.clear()
+
+    def per_posture(self, robot: str, postures: list[int]) -> dict[int, np.ndarray]:
+        """The first true target pose of each stop with shots, in the calibration's order of
+        `postures` (one stop per posture)."""
+        shot = [s[0] for s in self.stops.get(robot, []) if s]
+        if len(shot) != len(postures):
+            raise RuntimeError(
+                f"{robot}: {len(shot)} stops with shots for {len(postures)} postures"
+            )
+        return dict(zip(postures, shot, strict=True))
 
 
 def check_robot(world_file: Path) -> dict[str, float]:
@@ -219,9 +324,11 @@ def main() -> None:
     p.add_argument("--calibrations", type=int, default=1, help="calibrations per method")
     p.add_argument("--methods", default="posture,kinematic_compensated")
     p.add_argument(
+        "--check-chain",
         "--check-sensor-on-target",
+        dest="check_chain",
         action="store_true",
-        help="only: method 1's H_g_s against the truth (one calibration, no body)",
+        help="only: each term of method 1's covariance against the truth (no body)",
     )
     p.add_argument(
         "--check-robot",
@@ -239,8 +346,8 @@ def main() -> None:
     logging.getLogger("drivers.base").setLevel(logging.ERROR)
     if args.check_robot:
         figures = check_robot(args.world)
-    elif args.check_sensor_on_target:
-        figures = asyncio.run(check_sensor_on_target(args.world))
+    elif args.check_chain:
+        figures = asyncio.run(check_chain(args.world, args.calibrations))
     else:
         figures = asyncio.run(run(args.bodies, args.calibrations, methods, args.world))
     report("bench_uncertainty (simulated station, real drivers)", figures, args.json)

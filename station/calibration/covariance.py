@@ -206,6 +206,63 @@ def fiducial_covariance(
     return registration_covariance(P_t, residual_sigma([[residuals_mm[n] for n in names]]))
 
 
+def sensor_on_target_pieces(
+    record: Mapping[str, Any], cell: CellData, robot: str, sigma_plate_mm: float, seed: int
+) -> dict[str, Any]:
+    """The 6×6 covariances (each in its child frame) of the four bench measurements of
+    `robot`'s H_g_s: `H_a_s` (sphere plate, σ `sigma_plate_mm`), `H_a_k_sensor` and
+    `H_a_k_target` (key frames, Monte Carlo; seeds `seed`, `seed + 1`), `H_a_g` (the arm's
+    nests), and `sigma_arm_nests_mm`."""
+    sensed = _events(record, "sensor", f"{robot}.plate.sensor")
+    if not sensed:
+        raise CalibrationError(f"{robot}.plate.sensor: the record's events lack the spheres")
+    centres_s = sensed[-1]["centres_s_mm"]
+    P_s = np.array([centres_s[n] for n in sorted(centres_s)])
+    sigma_arm_nests = _arm_nest_sigma(record, robot)
+    nests_g = cell.artefacts.target.nests()
+    return {
+        "H_a_s": registration_covariance(P_s, sigma_plate_mm),
+        "H_a_k_sensor": _key_covariance(record, robot, "sensor", seed=seed),
+        "H_a_g": registration_covariance(np.array(list(nests_g.values())), sigma_arm_nests),
+        "H_a_k_target": _key_covariance(record, robot, "target", seed=seed + 1),
+        "sigma_arm_nests_mm": sigma_arm_nests,
+    }
+
+
+def sensor_on_target_covariance(
+    robot_record: Mapping[str, Any], pieces: Mapping[str, Any], only: str | None = None
+) -> np.ndarray:
+    """6×6 covariance (frame S) of H_g_s = inv(H_a_g) · H_a_k_target · inv(H_a_k_sensor) ·
+    H_a_s from its pieces (`sensor_on_target_pieces`); `only`: that piece's share alone."""
+    r = robot_record
+    H_a_g, H_a_s = np.array(r["H_a_g"]), np.array(r["H_a_s"])
+    H_a_k_t, H_a_k_s = np.array(r["H_a_k_target"]), np.array(r["H_a_k_sensor"])
+    covs: dict[str, np.ndarray | None] = {
+        "H_a_g": inverse_covariance(H_a_g, pieces["H_a_g"]),
+        "H_a_k_target": pieces["H_a_k_target"],
+        "H_a_k_sensor": inverse_covariance(H_a_k_s, pieces["H_a_k_sensor"]),
+        "H_a_s": pieces["H_a_s"],
+    }
+    if only is not None:
+        covs = {n: (c if n == only else None) for n, c in covs.items()}
+    return chain_covariance(
+        [invert(H_a_g), H_a_k_t, invert(H_a_k_s), H_a_s],
+        [covs["H_a_g"], covs["H_a_k_target"], covs["H_a_k_sensor"], covs["H_a_s"]],
+    )
+
+
+def target_nests_covariance(
+    robot_record: Mapping[str, Any], cell: CellData
+) -> tuple[np.ndarray, float]:
+    """(6×6 covariance of each posture's H_t_g in frame G, σ per coordinate in mm) from the
+    tracker's nest registrations, σ pooled over the robot's postures."""
+    postures = robot_record["postures"]
+    sigma = residual_sigma(p["nest_residuals_mm"].values() for p in postures.values())
+    nests_g = cell.artefacts.target.nests()
+    P_g = np.array([nests_g[n] for n in sorted(nests_g)])
+    return registration_covariance(P_g, sigma), sigma
+
+
 def method1_covariances(record: Mapping[str, Any], cell: CellData) -> dict[str, Any]:
     """The covariance block of a method-1 record: per robot the 6×6 of H_w_s(j) for each
     posture (frame S) and the σ used; raises CalibrationError when the record lacks a part."""
@@ -214,7 +271,6 @@ def method1_covariances(record: Mapping[str, Any], cell: CellData) -> dict[str, 
     H_w_t = np.array(record["H_w_t"])
     sigma_fid = residual_sigma([fid_res.values()])
     cov_w_t = fiducial_covariance(H_w_t, fid_res, cell)
-    nests_g = cell.artefacts.target.nests()
     sigma_plate = residual_sigma(r["plate_residuals_mm"].values() for r in robots.values())
     out: dict[str, Any] = {
         "schema": COVARIANCE_SCHEMA,
@@ -225,31 +281,11 @@ def method1_covariances(record: Mapping[str, Any], cell: CellData) -> dict[str, 
         "robots": {},
     }
     for k, (robot, r) in enumerate(sorted(robots.items())):
-        sensed = _events(record, "sensor", f"{robot}.plate.sensor")
-        if not sensed:
-            raise CalibrationError(f"{robot}.plate.sensor: the record's events lack the spheres")
-        centres_s = sensed[-1]["centres_s_mm"]
-        P_s = np.array([centres_s[n] for n in sorted(centres_s)])
-        cov_a_s = registration_covariance(P_s, sigma_plate)
-        sigma_arm_nests = _arm_nest_sigma(record, robot)
-        cov_a_g = registration_covariance(np.array(list(nests_g.values())), sigma_arm_nests)
-        cov_k_s = _key_covariance(record, robot, "sensor", seed=2 * k)
-        cov_k_t = _key_covariance(record, robot, "target", seed=2 * k + 1)
-        H_a_g, H_a_s = np.array(r["H_a_g"]), np.array(r["H_a_s"])
-        H_a_k_t, H_a_k_s = np.array(r["H_a_k_target"]), np.array(r["H_a_k_sensor"])
-        cov_g_s = chain_covariance(
-            [invert(H_a_g), H_a_k_t, invert(H_a_k_s), H_a_s],
-            [
-                inverse_covariance(H_a_g, cov_a_g),
-                cov_k_t,
-                inverse_covariance(H_a_k_s, cov_k_s),
-                cov_a_s,
-            ],
-        )
+        pieces = sensor_on_target_pieces(record, cell, robot, sigma_plate, seed=2 * k)
+        cov_g_s = sensor_on_target_covariance(r, pieces)
+        sigma_arm_nests = pieces["sigma_arm_nests_mm"]
         postures = r["postures"]
-        sigma_nests = residual_sigma(p["nest_residuals_mm"].values() for p in postures.values())
-        P_g = np.array([nests_g[n] for n in sorted(nests_g)])
-        cov_t_g = registration_covariance(P_g, sigma_nests)
+        cov_t_g, sigma_nests = target_nests_covariance(r, cell)
         H_g_s = np.array(r["H_g_s"])
         per_posture = {}
         for name, p in postures.items():
