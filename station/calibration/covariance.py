@@ -14,10 +14,11 @@ point_in_w` applies it to points). Rules used here, to first order:
 Method 1 (`method1_covariances`): per measuring posture j the covariance of
 H_w_s(j) = H_w_t · H_t_g(j) · H_g_s from the fiducial registration, the posture's nest
 registration (σ pooled over the robot's postures), and H_g_s = inv(H_a_g) · H_a_k_target ·
-inv(H_a_k_sensor) · H_a_s: the sphere-plate registration (σ pooled over the record's robots),
-the arm's nest registration (σ of each probed centre from its sphere fit,
-`sphere_centre_sigma`) and the two key
-frames by Monte Carlo over their probe points (the record's events), each point moved by the
+inv(H_a_k_sensor) · H_a_s: the sphere-plate registration and the arm's nest registration
+(each σ from its residuals pooled over the record's robots: they hold the probing noise of
+the centres and whatever else moves one centre against the others: the SMR's seating, the
+nests' departure from their certificate, the arm's volumetric error over the target) and the
+two key frames by Monte Carlo over their probe points (the record's events), each point moved by the
 RMS of its own surface fit. `COVARIANCE_SCHEMA` versions the stored block; a record without
 it still loads (the uncertainty then says it lacks the calibration term).
 """
@@ -162,33 +163,6 @@ def _key_covariance(record: Mapping[str, Any], robot: str, owner: str, seed: int
     return key_frame_covariance(runs, radius, sigma, KEY_DRAWS, seed)
 
 
-def sphere_centre_sigma(points_mm: np.ndarray, centre_mm: np.ndarray, rms_mm: float) -> float:
-    """σ per coordinate (mm) of a probed sphere's centre: the fit's covariance
-    rms² (Σ n_i n_iᵀ)⁻¹ with n_i the unit normals at the probe points, as √(trace / 3)."""
-    d = np.asarray(points_mm, float) - np.asarray(centre_mm, float)
-    n = d / np.linalg.norm(d, axis=1, keepdims=True)
-    try:
-        cov = rms_mm**2 * np.linalg.inv(n.T @ n)
-    except np.linalg.LinAlgError:
-        raise CalibrationError("sphere centre sigma: the probe points span no sphere") from None
-    return float(np.sqrt(np.trace(cov) / 3.0))
-
-
-def _arm_nest_sigma(record: Mapping[str, Any], robot: str) -> float:
-    """Pooled σ of the arm's nest centres (SMRs seated in the target's nests) of `robot`."""
-    step = f"{robot}.target_arm."
-    points = {e["step"]: np.array(e["points_mm"]) for e in _events(record, "arm", step)}
-    fits = {e["step"]: e for e in _events(record, "result", step)}
-    variances = [
-        sphere_centre_sigma(points[s], np.array(f["centre_mm"]), float(f["rms_mm"])) ** 2
-        for s, f in fits.items()
-        if s in points
-    ]
-    if len(variances) < 3:
-        raise CalibrationError(f"{step[:-1]}: the record's events lack the probed nests")
-    return float(np.sqrt(np.mean(variances)))
-
-
 def _matrix(cov: np.ndarray) -> list[list[float]]:
     sym = 0.5 * (cov + cov.T)
     rows: list[list[float]] = sym.tolist()
@@ -212,13 +186,18 @@ def sensor_on_target_pieces(
     """The 6×6 covariances (each in its child frame) of the four bench measurements of
     `robot`'s H_g_s: `H_a_s` (sphere plate, σ `sigma_plate_mm`), `H_a_k_sensor` and
     `H_a_k_target` (key frames, Monte Carlo; seeds `seed`, `seed + 1`), `H_a_g` (the arm's
-    nests), and `sigma_arm_nests_mm`."""
+    nests, σ from their registration residuals pooled over the record's robots), and
+    `sigma_arm_nests_mm`."""
+    if "arm_nest_residuals_mm" not in record["robots"][robot]:
+        raise CalibrationError(f"{robot}: the record lacks the arm's nest residuals")
     sensed = _events(record, "sensor", f"{robot}.plate.sensor")
     if not sensed:
         raise CalibrationError(f"{robot}.plate.sensor: the record's events lack the spheres")
     centres_s = sensed[-1]["centres_s_mm"]
     P_s = np.array([centres_s[n] for n in sorted(centres_s)])
-    sigma_arm_nests = _arm_nest_sigma(record, robot)
+    sigma_arm_nests = residual_sigma(
+        r["arm_nest_residuals_mm"].values() for r in record["robots"].values()
+    )
     nests_g = cell.artefacts.target.nests()
     return {
         "H_a_s": registration_covariance(P_s, sigma_plate_mm),

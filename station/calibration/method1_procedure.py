@@ -154,6 +154,7 @@ async def calibrate_robot(
             "plate_residuals_mm": s_in_a.residuals_mm,
             "H_a_k_sensor": key_s.H_a_k,
             "H_a_g": g_in_a.H,
+            "arm_nest_residuals_mm": g_in_a.residuals_mm,
             "H_a_k_target": key_g.H_a_k,
             "H_k_s": chain.H_k_s,
             "H_k_g": chain.H_k_g,
