@@ -12,6 +12,7 @@ from station.config import StrictModel, load_toml_model
 
 Vec3 = tuple[float, float, float]
 Positive = Annotated[float, Field(gt=0)]
+NonNegative = Annotated[float, Field(ge=0)]
 
 
 class SpherePlateCert(StrictModel):
@@ -64,6 +65,14 @@ class Limits(StrictModel):
     key_max_x_uncertainty_deg: Positive
 
 
+class KeyInterface(StrictModel):
+    """The key/pin interface of rod, sensor and target: its stated re-mounting repeatability,
+    1σ per axis at the key's origin (translation mm, rotation deg)."""
+
+    mount_repeatability_mm: NonNegative
+    mount_repeatability_deg: NonNegative
+
+
 class ArtefactConfig(StrictModel):
     """Top level of `config/artefacts.toml`."""
 
@@ -72,6 +81,7 @@ class ArtefactConfig(StrictModel):
     target: TargetCert
     fixture: FixtureCert
     limits: Limits
+    key: KeyInterface | None = None
 
 
 def load_artefacts(path: str | Path) -> ArtefactConfig:

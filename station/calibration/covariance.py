@@ -13,7 +13,8 @@ point_in_w` applies it to points). Rules used here, to first order:
 
 Method 1 (`method1_covariances`): per measuring posture j the covariance of
 H_w_s(j) = H_w_t · H_t_g(j) · H_g_s from the fiducial registration, the posture's nest
-registration (σ pooled over the robot's postures), and H_g_s = inv(H_a_g) · H_a_k_target ·
+registration (σ pooled over the robot's postures), the two mounts on the rod's key the method
+takes as equal (`mount_covariance`), and H_g_s = inv(H_a_g) · H_a_k_target ·
 inv(H_a_k_sensor) · H_a_s: the sphere-plate registration and the arm's nest registration
 (each σ from its residuals pooled over the record's robots: they hold the probing noise of
 the centres and whatever else moves one centre against the others: the SMR's seating, the
@@ -242,6 +243,20 @@ def target_nests_covariance(
     return registration_covariance(P_g, sigma), sigma
 
 
+def mount_covariance(H_k_s: np.ndarray, cell: CellData) -> np.ndarray:
+    """6×6 covariance (frame S) of the two mounts on the rod's key that method 1 assumes equal
+    (the target's during the calibration, the sensor's after it): twice the key interface's
+    stated repeatability (`config/artefacts.toml` [key]) at the key's origin, carried to S;
+    zero when the artefacts file states none."""
+    key = cell.artefacts.key
+    if key is None:
+        return np.zeros((6, 6))
+    rot = np.radians(key.mount_repeatability_deg) ** 2
+    C_k = 2.0 * np.diag([rot] * 3 + [key.mount_repeatability_mm**2] * 3)
+    A = adjoint(invert(np.asarray(H_k_s, float)))
+    return np.asarray(A @ C_k @ A.T)
+
+
 def method1_covariances(record: Mapping[str, Any], cell: CellData) -> dict[str, Any]:
     """The covariance block of a method-1 record: per robot the 6×6 of H_w_s(j) for each
     posture (frame S) and the σ used; raises CalibrationError when the record lacks a part."""
@@ -266,12 +281,13 @@ def method1_covariances(record: Mapping[str, Any], cell: CellData) -> dict[str, 
         postures = r["postures"]
         cov_t_g, sigma_nests = target_nests_covariance(r, cell)
         H_g_s = np.array(r["H_g_s"])
+        cov_mount = mount_covariance(np.array(r["H_k_s"]), cell)
         per_posture = {}
         for name, p in postures.items():
             cov = chain_covariance(
                 [H_w_t, np.array(p["H_t_g"]), H_g_s], [cov_w_t, cov_t_g, cov_g_s]
             )
-            per_posture[name] = _matrix(cov)
+            per_posture[name] = _matrix(cov + cov_mount)
         out["robots"][robot] = {
             "H_g_s": _matrix(cov_g_s),
             "sigma_nests_mm": sigma_nests,

@@ -91,3 +91,28 @@ def test_handeye_covariance_is_small_at_the_working_point() -> None:
     assert np.sqrt(np.trace(cov[:3, :3])) > 5e-4  # the rotation scatter is kept
     with pytest.raises(CalibrationError, match="at least two"):
         cv.handeye_covariance(estimates[:1], H, c)
+
+
+def test_mount_covariance_is_two_mounts_of_the_key_carried_to_the_sensor() -> None:
+    from types import SimpleNamespace
+
+    from station.calibration.artefact_config import KeyInterface
+
+    key = KeyInterface(mount_repeatability_mm=0.005, mount_repeatability_deg=0.003)
+    cell = SimpleNamespace(artefacts=SimpleNamespace(key=key))
+    H_k_s = from_rpy(0.1, -0.2, 0.3, (10.0, 0.0, 60.0))  # the sensor's origin near the key
+    cov = cv.mount_covariance(H_k_s, cell)  # type: ignore[arg-type]
+    # Monte Carlo of the two mounts: H_w_k · Exp(ξ1) · H_k_s against H_w_k · Exp(ξ2) · H_k_s
+    rng = np.random.default_rng(5)
+    sig = np.array([np.radians(0.003)] * 3 + [0.005] * 3)
+    p_s = np.array([0.0, 0.0, 200.0])
+    d = []
+    for _ in range(4000):
+        a = perturbed(np.eye(4), rng.normal(0.0, sig)) @ H_k_s  # the mount at the key's origin
+        b = perturbed(np.eye(4), rng.normal(0.0, sig)) @ H_k_s
+        d.append((a[:3, :3] - b[:3, :3]) @ p_s + a[:3, 3] - b[:3, 3])
+    J = np.hstack([-cv.skew(p_s), np.eye(3)])
+    predicted = np.trace(J @ cov @ J.T)
+    assert np.mean(np.sum(np.array(d) ** 2, axis=1)) == pytest.approx(predicted, rel=0.08)
+    none = SimpleNamespace(artefacts=SimpleNamespace(key=None))
+    assert not cv.mount_covariance(H_k_s, none).any()  # type: ignore[arg-type]
