@@ -291,7 +291,7 @@ def check_robot(world_file: Path) -> dict[str, float]:
         sigma_all = np.radians(np.hypot(r.config.encoder_sigma_deg, r.config.hidden_sigma_deg))
         sigma_hidden = np.radians(r.config.hidden_sigma_deg)
         for f in features.for_robot(name):
-            q = r.truth.nominal.joints_from_controller(np.radians(programs[name][f.posture]))
+            q = r.truth.joints_from_controller(np.radians(programs[name][f.posture]))
             r.q_link_rad = q
             p_s = transform_points(invert(world.H_w_s(name)), f.nominal)
             for sigma, out in ((sigma_all, both), (sigma_hidden, hidden)):
