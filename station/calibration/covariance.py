@@ -13,11 +13,13 @@ point_in_w` applies it to points). Rules used here, to first order:
 
 Method 1 (`method1_covariances`): per measuring posture j the covariance of
 H_w_s(j) = H_w_t · H_t_g(j) · H_g_s from the fiducial registration, the posture's nest
-registration (σ pooled over the robot's postures), and H_g_s = inv(H_a_g) · H_a_k_target ·
-inv(H_a_k_sensor) · H_a_s: the sphere-plate registration (σ pooled over the record's robots),
-the arm's nest registration (σ of each probed centre from its sphere fit,
-`sphere_centre_sigma`) and the two key
-frames by Monte Carlo over their probe points (the record's events), each point moved by the
+registration (σ pooled over the robot's postures), the two mounts on the rod's key the method
+takes as equal (`mount_covariance`), and H_g_s = inv(H_a_g) · H_a_k_target ·
+inv(H_a_k_sensor) · H_a_s: the sphere-plate registration and the arm's nest registration
+(each σ from its residuals pooled over the record's robots: they hold the probing noise of
+the centres and whatever else moves one centre against the others: the SMR's seating, the
+nests' departure from their certificate, the arm's volumetric error over the target) and the
+two key frames by Monte Carlo over their probe points (the record's events), each point moved by the
 RMS of its own surface fit. `COVARIANCE_SCHEMA` versions the stored block; a record without
 it still loads (the uncertainty then says it lacks the calibration term).
 """
@@ -162,33 +164,6 @@ def _key_covariance(record: Mapping[str, Any], robot: str, owner: str, seed: int
     return key_frame_covariance(runs, radius, sigma, KEY_DRAWS, seed)
 
 
-def sphere_centre_sigma(points_mm: np.ndarray, centre_mm: np.ndarray, rms_mm: float) -> float:
-    """σ per coordinate (mm) of a probed sphere's centre: the fit's covariance
-    rms² (Σ n_i n_iᵀ)⁻¹ with n_i the unit normals at the probe points, as √(trace / 3)."""
-    d = np.asarray(points_mm, float) - np.asarray(centre_mm, float)
-    n = d / np.linalg.norm(d, axis=1, keepdims=True)
-    try:
-        cov = rms_mm**2 * np.linalg.inv(n.T @ n)
-    except np.linalg.LinAlgError:
-        raise CalibrationError("sphere centre sigma: the probe points span no sphere") from None
-    return float(np.sqrt(np.trace(cov) / 3.0))
-
-
-def _arm_nest_sigma(record: Mapping[str, Any], robot: str) -> float:
-    """Pooled σ of the arm's nest centres (SMRs seated in the target's nests) of `robot`."""
-    step = f"{robot}.target_arm."
-    points = {e["step"]: np.array(e["points_mm"]) for e in _events(record, "arm", step)}
-    fits = {e["step"]: e for e in _events(record, "result", step)}
-    variances = [
-        sphere_centre_sigma(points[s], np.array(f["centre_mm"]), float(f["rms_mm"])) ** 2
-        for s, f in fits.items()
-        if s in points
-    ]
-    if len(variances) < 3:
-        raise CalibrationError(f"{step[:-1]}: the record's events lack the probed nests")
-    return float(np.sqrt(np.mean(variances)))
-
-
 def _matrix(cov: np.ndarray) -> list[list[float]]:
     sym = 0.5 * (cov + cov.T)
     rows: list[list[float]] = sym.tolist()
@@ -206,6 +181,82 @@ def fiducial_covariance(
     return registration_covariance(P_t, residual_sigma([[residuals_mm[n] for n in names]]))
 
 
+def sensor_on_target_pieces(
+    record: Mapping[str, Any], cell: CellData, robot: str, sigma_plate_mm: float, seed: int
+) -> dict[str, Any]:
+    """The 6×6 covariances (each in its child frame) of the four bench measurements of
+    `robot`'s H_g_s: `H_a_s` (sphere plate, σ `sigma_plate_mm`), `H_a_k_sensor` and
+    `H_a_k_target` (key frames, Monte Carlo; seeds `seed`, `seed + 1`), `H_a_g` (the arm's
+    nests, σ from their registration residuals pooled over the record's robots), and
+    `sigma_arm_nests_mm`."""
+    if "arm_nest_residuals_mm" not in record["robots"][robot]:
+        raise CalibrationError(f"{robot}: the record lacks the arm's nest residuals")
+    sensed = _events(record, "sensor", f"{robot}.plate.sensor")
+    if not sensed:
+        raise CalibrationError(f"{robot}.plate.sensor: the record's events lack the spheres")
+    centres_s = sensed[-1]["centres_s_mm"]
+    P_s = np.array([centres_s[n] for n in sorted(centres_s)])
+    sigma_arm_nests = residual_sigma(
+        r["arm_nest_residuals_mm"].values() for r in record["robots"].values()
+    )
+    nests_g = cell.artefacts.target.nests()
+    return {
+        "H_a_s": registration_covariance(P_s, sigma_plate_mm),
+        "H_a_k_sensor": _key_covariance(record, robot, "sensor", seed=seed),
+        "H_a_g": registration_covariance(np.array(list(nests_g.values())), sigma_arm_nests),
+        "H_a_k_target": _key_covariance(record, robot, "target", seed=seed + 1),
+        "sigma_arm_nests_mm": sigma_arm_nests,
+    }
+
+
+def sensor_on_target_covariance(
+    robot_record: Mapping[str, Any], pieces: Mapping[str, Any], only: str | None = None
+) -> np.ndarray:
+    """6×6 covariance (frame S) of H_g_s = inv(H_a_g) · H_a_k_target · inv(H_a_k_sensor) ·
+    H_a_s from its pieces (`sensor_on_target_pieces`); `only`: that piece's share alone."""
+    r = robot_record
+    H_a_g, H_a_s = np.array(r["H_a_g"]), np.array(r["H_a_s"])
+    H_a_k_t, H_a_k_s = np.array(r["H_a_k_target"]), np.array(r["H_a_k_sensor"])
+    covs: dict[str, np.ndarray | None] = {
+        "H_a_g": inverse_covariance(H_a_g, pieces["H_a_g"]),
+        "H_a_k_target": pieces["H_a_k_target"],
+        "H_a_k_sensor": inverse_covariance(H_a_k_s, pieces["H_a_k_sensor"]),
+        "H_a_s": pieces["H_a_s"],
+    }
+    if only is not None:
+        covs = {n: (c if n == only else None) for n, c in covs.items()}
+    return chain_covariance(
+        [invert(H_a_g), H_a_k_t, invert(H_a_k_s), H_a_s],
+        [covs["H_a_g"], covs["H_a_k_target"], covs["H_a_k_sensor"], covs["H_a_s"]],
+    )
+
+
+def target_nests_covariance(
+    robot_record: Mapping[str, Any], cell: CellData
+) -> tuple[np.ndarray, float]:
+    """(6×6 covariance of each posture's H_t_g in frame G, σ per coordinate in mm) from the
+    tracker's nest registrations, σ pooled over the robot's postures."""
+    postures = robot_record["postures"]
+    sigma = residual_sigma(p["nest_residuals_mm"].values() for p in postures.values())
+    nests_g = cell.artefacts.target.nests()
+    P_g = np.array([nests_g[n] for n in sorted(nests_g)])
+    return registration_covariance(P_g, sigma), sigma
+
+
+def mount_covariance(H_k_s: np.ndarray, cell: CellData) -> np.ndarray:
+    """6×6 covariance (frame S) of the two mounts on the rod's key that method 1 assumes equal
+    (the target's during the calibration, the sensor's after it): twice the key interface's
+    stated repeatability (`config/artefacts.toml` [key]) at the key's origin, carried to S;
+    zero when the artefacts file states none."""
+    key = cell.artefacts.key
+    if key is None:
+        return np.zeros((6, 6))
+    rot = np.radians(key.mount_repeatability_deg) ** 2
+    C_k = 2.0 * np.diag([rot] * 3 + [key.mount_repeatability_mm**2] * 3)
+    A = adjoint(invert(np.asarray(H_k_s, float)))
+    return np.asarray(A @ C_k @ A.T)
+
+
 def method1_covariances(record: Mapping[str, Any], cell: CellData) -> dict[str, Any]:
     """The covariance block of a method-1 record: per robot the 6×6 of H_w_s(j) for each
     posture (frame S) and the σ used; raises CalibrationError when the record lacks a part."""
@@ -214,7 +265,6 @@ def method1_covariances(record: Mapping[str, Any], cell: CellData) -> dict[str, 
     H_w_t = np.array(record["H_w_t"])
     sigma_fid = residual_sigma([fid_res.values()])
     cov_w_t = fiducial_covariance(H_w_t, fid_res, cell)
-    nests_g = cell.artefacts.target.nests()
     sigma_plate = residual_sigma(r["plate_residuals_mm"].values() for r in robots.values())
     out: dict[str, Any] = {
         "schema": COVARIANCE_SCHEMA,
@@ -225,38 +275,19 @@ def method1_covariances(record: Mapping[str, Any], cell: CellData) -> dict[str, 
         "robots": {},
     }
     for k, (robot, r) in enumerate(sorted(robots.items())):
-        sensed = _events(record, "sensor", f"{robot}.plate.sensor")
-        if not sensed:
-            raise CalibrationError(f"{robot}.plate.sensor: the record's events lack the spheres")
-        centres_s = sensed[-1]["centres_s_mm"]
-        P_s = np.array([centres_s[n] for n in sorted(centres_s)])
-        cov_a_s = registration_covariance(P_s, sigma_plate)
-        sigma_arm_nests = _arm_nest_sigma(record, robot)
-        cov_a_g = registration_covariance(np.array(list(nests_g.values())), sigma_arm_nests)
-        cov_k_s = _key_covariance(record, robot, "sensor", seed=2 * k)
-        cov_k_t = _key_covariance(record, robot, "target", seed=2 * k + 1)
-        H_a_g, H_a_s = np.array(r["H_a_g"]), np.array(r["H_a_s"])
-        H_a_k_t, H_a_k_s = np.array(r["H_a_k_target"]), np.array(r["H_a_k_sensor"])
-        cov_g_s = chain_covariance(
-            [invert(H_a_g), H_a_k_t, invert(H_a_k_s), H_a_s],
-            [
-                inverse_covariance(H_a_g, cov_a_g),
-                cov_k_t,
-                inverse_covariance(H_a_k_s, cov_k_s),
-                cov_a_s,
-            ],
-        )
+        pieces = sensor_on_target_pieces(record, cell, robot, sigma_plate, seed=2 * k)
+        cov_g_s = sensor_on_target_covariance(r, pieces)
+        sigma_arm_nests = pieces["sigma_arm_nests_mm"]
         postures = r["postures"]
-        sigma_nests = residual_sigma(p["nest_residuals_mm"].values() for p in postures.values())
-        P_g = np.array([nests_g[n] for n in sorted(nests_g)])
-        cov_t_g = registration_covariance(P_g, sigma_nests)
+        cov_t_g, sigma_nests = target_nests_covariance(r, cell)
         H_g_s = np.array(r["H_g_s"])
+        cov_mount = mount_covariance(np.array(r["H_k_s"]), cell)
         per_posture = {}
         for name, p in postures.items():
             cov = chain_covariance(
                 [H_w_t, np.array(p["H_t_g"]), H_g_s], [cov_w_t, cov_t_g, cov_g_s]
             )
-            per_posture[name] = _matrix(cov)
+            per_posture[name] = _matrix(cov + cov_mount)
         out["robots"][robot] = {
             "H_g_s": _matrix(cov_g_s),
             "sigma_nests_mm": sigma_nests,
