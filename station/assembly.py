@@ -104,6 +104,9 @@ class Station:
     """Per robot the ISO 9283 repeatability of its model file (None: not stated)."""
     link_expansion: dict[str, tuple[float | None, str]] = field(default_factory=dict)
     """Per robot its model file's link expansion (1/K, None: not stated) and its source."""
+    stranded: dict[str, list[str]] = field(default_factory=dict)
+    """Robots a calibration left out of park, holding their shared zones (robot -> zones;
+    station.calibration.zones): every later calibration run starts with them held."""
 
     @classmethod
     def from_config(
@@ -178,7 +181,21 @@ class Station:
             plan = load_zone_plan(self.config_path.parent / name)
         except ValueError as exc:
             raise ConfigError([f"cycle.zone_plan_file: {exc}"]) from None
-        return CalibrationZones(plan.zones, cp.calibration_posture, MOVE_TIMEOUT_S)
+        return CalibrationZones(
+            plan.zones, cp.calibration_posture, MOVE_TIMEOUT_S, stranded=self.stranded
+        )
+
+    async def park_stranded(self) -> None:
+        """Park every robot a calibration left out of park, one after the other (each holds
+        its own zones, so no two stand in one), and give its zones back (DeviceError from the
+        move: that robot and the ones after it stay listed)."""
+        zones = self.calibration_zones()
+        if zones is None:
+            self.stranded.clear()
+            return
+        for robot in sorted(self.stranded):
+            async with zones.away(robot, self.drivers.robots[robot].motion):
+                pass
 
     def instruments(self) -> Instruments:
         """The drivers a calibration uses, by role; fresh workload counters and zone

@@ -103,18 +103,13 @@ class StationApi:
         return bool(info.routers_zid()) or bool(info.peers_zid())
 
     def publish(self, key: str, payload: BaseModel | dict[str, Any]) -> None:
-        """Publish on a key of `self.keys`: state/progress/prompt through their publishers
-        (Zenoh's default DROP: the next one supersedes a dropped one); results/<body_id>,
-        calibration/<robot> and alarms with a put under BLOCK, so a congested router queue
-        holds them back rather than dropping them (Zenoh closes a link blocked beyond its
-        `congestion_control/block/wait_before_close`, 5 s by default)."""
+        """Publish on a key of `self.keys`: state/progress/prompt through their publishers,
+        results/<body_id> and calibration/<robot> with a put."""
         publisher = self._publishers.get(key)
         if publisher is not None:
             publisher.put(dumps(payload))
         else:
-            self.session.put(
-                key, dumps(payload), encoding=JSON, congestion_control=zenoh.CongestionControl.BLOCK
-            )
+            self.session.put(key, dumps(payload), encoding=JSON)
 
     # --- queries (Zenoh threads -> loop) --------------------------------------------------------
 

@@ -86,6 +86,10 @@ class DriftRun:
     def aborted(self) -> str:
         return f"drift check {self.run_id} aborted"
 
+    @property
+    def unsafe(self) -> str:
+        return ""  # its robots end in the cycle's zone plan (parked or outside every zone)
+
     def abort(self) -> None:
         """Nothing to cancel beside the task (a robot stops where its move ends)."""
 

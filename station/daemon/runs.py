@@ -76,6 +76,10 @@ class CycleRun:
     def aborted(self) -> str:
         return f"cycle {self.cycle} aborted"
 
+    @property
+    def unsafe(self) -> str:
+        return ""  # its robots end in the cycle's zone plan (parked or outside every zone)
+
     def abort(self) -> None:
         """Nothing to cancel beside the task: the PLC is set back to READY as it unwinds."""
 
@@ -140,6 +144,15 @@ class CalibrationRun:
     @property
     def aborted(self) -> str:
         return f"calibration {self.run_id} aborted, nothing stored{self.procedure.not_restored()}"
+
+    @property
+    def unsafe(self) -> str:
+        """Robots the run left out of park holding their zones (station.calibration.zones)."""
+        zones = self.instruments.zones
+        if zones is None or not zones.stranded:
+            return ""
+        left = ", ".join(f"{r} holds {'+'.join(z)}" for r, z in sorted(zones.stranded.items()))
+        return f"robots left out of park in shared zones ({left}): reset parks them"
 
     def abort(self) -> None:
         """Every prompt the procedure waits on is cancelled (its wait raises CancelledError)."""

@@ -62,6 +62,12 @@ class Run(Protocol):
         """Called before the run's task is cancelled (cancel what it waits on)."""
         ...
 
+    @property
+    def unsafe(self) -> str:
+        """What the run, once ended, left unsafe ("" when nothing): after a failure or an
+        abort the station goes to FAULT with it instead of idle."""
+        ...
+
 
 @dataclass(frozen=True)
 class CommandSpec:
@@ -132,17 +138,25 @@ class Sequencer:
         try:
             reason = await run.run()
         except asyncio.CancelledError:
-            if self.state in RUNNING_STATES:  # not after an abort that timed out (FAULT)
-                self.to(State.IDLE, run.aborted)
+            self._ended_without(run, run.aborted)  # not after an abort that timed out (FAULT)
             raise
         except RunFailed as exc:
             log.error("%s: %s", run.label, exc)
-            self._idle(str(exc))
+            self._ended_without(run, str(exc))
         except DeviceError as exc:
             self._fault_if_running(f"{run.label}: {exc}", (exc.device,))
         except Exception as exc:  # a bug must not leave the sequencer in a running state
             log.exception("%s: internal error", run.label)
             self._fault_if_running(f"{run.label}: internal error: {exc}")
+        else:
+            self._idle(reason)
+
+    def _ended_without(self, run: Run, reason: str) -> None:
+        """A run failed or was aborted: idle with `reason`, or FAULT when it left something
+        unsafe (`Run.unsafe`)."""
+        unsafe = run.unsafe
+        if unsafe:
+            self._fault_if_running(f"{reason}; {unsafe}")
         else:
             self._idle(reason)
 

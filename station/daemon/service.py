@@ -21,6 +21,7 @@ from typing import Any
 
 from pydantic import BaseModel
 
+from drivers.errors import DeviceError
 from station.api.keys import StationKeys
 from station.api.models import (
     AckCommand,
@@ -487,8 +488,9 @@ class StationDaemon:
         return ActivateReply(robot=command.robot, calibration=activated or publication.calibration)
 
     async def _reset(self, _command: EmptyCommand) -> ResetReply:
-        """Leave FAULT for idle (robots in alarm are sent RESET first), unless a device the
-        fault was entered for is still gone or a device still reports a latched fault."""
+        """Leave FAULT for idle (robots in alarm are sent RESET first, then robots a calibration
+        left out of park are parked), unless a device the fault was entered for is still gone,
+        a device still reports a latched fault or a park move fails."""
         latched = await self.latched.reset()
         if latched is not None:
             raise ValueError(f"the fault persists: {latched}")
@@ -497,6 +499,10 @@ class StationDaemon:
             errors = {d.name: d.health().last_error for d in self.drivers.all() if d.name in gone}
             detail = "; ".join(f"{name}: {error}" for name, error in errors.items())
             raise ValueError(f"the fault persists: {', '.join(gone)} not connected ({detail})")
+        try:
+            await self.station.park_stranded()
+        except DeviceError as exc:
+            raise ValueError(f"the fault persists: parking {exc.device}: {exc}") from None
         cleared = self.sequencer.sm.reason
         self.sequencer.fault_devices = ()
         self.sequencer.to(State.IDLE, f"reset (was: {cleared})")

@@ -64,6 +64,10 @@ class StudyRun:
     def aborted(self) -> str:
         return f"study {self.study_id} aborted after {len(self.results)} runs, nothing stored"
 
+    @property
+    def unsafe(self) -> str:
+        return ""  # its robots end in the cycle's zone plan (parked or outside every zone)
+
     def abort(self) -> None:
         """Nothing to cancel beside the task: the PLC is set back to READY as it unwinds."""
 

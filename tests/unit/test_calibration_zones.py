@@ -1,6 +1,7 @@
 """Calibration zones (station/calibration/zones.py): neighbours' calibration moves take turns,
-a robot parks before it gives its zones back, robots that share no zone move in parallel, and a
-failed step keeps the zones."""
+a robot parks before it gives its zones back, robots that share no zone move in parallel, a
+failed step parks too, and a robot left out of park (its park failed, or an abort) keeps its
+zones into the next run."""
 
 from __future__ import annotations
 
@@ -75,24 +76,93 @@ def test_without_a_shared_zone_neighbours_overlap():
     assert b1 > a0
 
 
-def test_a_failed_step_keeps_the_zones_and_does_not_park():
+class FailingPark(Motion):
+    """A motion whose move to the park posture fails (the controller in alarm)."""
+
+    async def move_to(self, posture: int, timeout_s: float) -> None:
+        if posture == PARK:
+            raise RuntimeError("alarm 40")
+        await super().move_to(posture, timeout_s)
+
+
+async def _failing_step(zones: CalibrationZones, motion: Motion) -> None:
+    async def step() -> None:
+        async with zones.away(motion.name, motion):  # type: ignore[arg-type]
+            await motion.move_to(3001, 1.0)
+            raise RuntimeError("camera gone")
+
+    with pytest.raises(RuntimeError, match="camera gone"):
+        await step()
+
+
+def test_a_failed_step_parks_the_robot_and_gives_its_zones_back():
     async def run():
         zones = CalibrationZones(ZONES, PARK, 5.0)
         moves: list[tuple[str, int, float, float]] = []
-        motion = Motion("r1", moves)
-
-        async def failing() -> None:
-            async with zones.away("r1", motion):  # type: ignore[arg-type]
-                await motion.move_to(3001, 1.0)
-                raise RuntimeError("camera gone")
-
-        with pytest.raises(RuntimeError, match="camera gone"):
-            await failing()
+        await _failing_step(zones, Motion("r1", moves))
         return zones, moves
 
     zones, moves = asyncio.run(run())
-    assert zones.interlock.holders == {"left_middle": "r1"}
-    assert [m[1] for m in moves] == [3001]
+    assert [m[1] for m in moves] == [3001, PARK]
+    assert zones.interlock.holders == {}
+    assert zones.stranded == {}
+
+
+def test_a_retry_after_a_failed_step_parks_and_lets_the_neighbour_in():
+    """A redo capture that fails, then its retry: the robot is parked after each, and its
+    neighbour's run is not blocked (it once waited for ever on a zone nobody gave back)."""
+
+    async def run():
+        zones = CalibrationZones(ZONES, PARK, 5.0)
+        moves: list[tuple[str, int, float, float]] = []
+        r1, r2 = Motion("r1", moves), Motion("r2", moves)
+        await _failing_step(zones, r1)
+        await _calibrate(zones, r1, [3001])
+        async with asyncio.timeout(5.0):
+            await _calibrate(zones, r2, [3002])
+        return zones, moves
+
+    zones, moves = asyncio.run(run())
+    assert [m[1] for m in moves if m[0] == "r1"] == [3001, PARK, 3001, PARK]
+    assert [m[1] for m in moves if m[0] == "r2"] == [3002, PARK]
+    assert zones.interlock.holders == {}
+
+
+def test_a_failed_park_or_an_abort_strands_the_robot_and_the_next_run_starts_with_it():
+    async def run():
+        stranded: dict[str, list[str]] = {}
+        first = CalibrationZones(ZONES, PARK, 5.0, stranded=stranded)
+        moves: list[tuple[str, int, float, float]] = []
+        await _failing_step(first, FailingPark("r1", moves))
+        after_failure = dict(stranded)
+
+        async def aborted() -> None:
+            async with first.away("r3", Motion("r3", moves)):  # type: ignore[arg-type]
+                await asyncio.sleep(10)
+
+        task = asyncio.create_task(aborted())
+        await asyncio.sleep(0.05)
+        task.cancel()
+        with pytest.raises(asyncio.CancelledError):
+            await task
+        after_abort = dict(stranded)
+
+        second = CalibrationZones(ZONES, PARK, 5.0, stranded=stranded)
+        r2 = asyncio.create_task(_calibrate(second, Motion("r2", moves), [3002]))
+        await asyncio.sleep(0.1)
+        r2_waited = not r2.done()  # r1 still stands in left_middle
+        async with second.away("r1", Motion("r1", moves)):  # type: ignore[arg-type]
+            pass  # the stranded robot's next run parks it first thing it ends
+        await asyncio.wait_for(r2, 5.0)
+        return after_failure, after_abort, r2_waited, second, stranded, moves
+
+    after_failure, after_abort, r2_waited, second, stranded, moves = asyncio.run(run())
+    assert after_failure == {"r1": ["left_middle"]}
+    assert after_abort == {"r1": ["left_middle"], "r3": ["right_middle"]}
+    assert r2_waited
+    assert [m[1] for m in moves if m[0] == "r3"] == []  # aborted: not moved
+    assert stranded == {"r3": ["right_middle"]}
+    assert second.interlock.holders == {"right_middle": "r3"}
 
 
 def test_a_nested_away_parks_once():

@@ -17,8 +17,9 @@ TIMEOUT_S = 30.0  # generous on a loaded machine
 class ScriptedRun:
     """A run whose body is a coroutine function given by the test."""
 
-    def __init__(self, body, label: str = "cycle 7") -> None:
+    def __init__(self, body, label: str = "cycle 7", unsafe: str = "") -> None:
         self.body, self.label, self.aborted = body, label, f"{label} aborted"
+        self.unsafe = unsafe
         self.aborts = 0
 
     async def run(self) -> str:
@@ -74,6 +75,29 @@ def test_how_a_run_ends_decides_idle_or_fault(offline_daemon, error, state, reas
         assert "cycle 8" in offline_daemon.status().reason
 
 
+@pytest.mark.parametrize("ending", ["failed", "aborted"])
+def test_a_run_that_leaves_a_robot_out_of_park_ends_in_fault(offline_daemon, ending):
+    seq = offline_daemon.sequencer
+    unsafe = "robots left out of park in shared zones (r2 holds left_middle): reset parks them"
+
+    async def body() -> str:
+        if ending == "failed":
+            raise RunFailed("calibration x failed, nothing stored: capture timeout")
+        await asyncio.sleep(10 * TIMEOUT_S)
+        return "never"
+
+    async def scenario() -> None:
+        seq.start(ScriptedRun(body, "calibration x", unsafe), State.CALIBRATING, "calibration x")
+        if ending == "aborted":
+            await asyncio.sleep(0)  # the run's first line runs, then the operator aborts
+            seq.abort()
+        await asyncio.wait({seq.task})
+
+    asyncio.run(scenario())
+    assert seq.state is State.FAULT
+    assert "r2 holds left_middle" in seq.sm.reason
+
+
 def test_fault_holds_until_reset_and_reset_names_a_device_still_gone(offline_daemon):
     seq = offline_daemon.sequencer
 
@@ -106,6 +130,41 @@ def test_reset_after_an_internal_error_returns_to_idle(offline_daemon):
 
     asyncio.run(scenario())
     assert seq.sm.snapshot() == (State.IDLE, "reset (was: cycle 3: internal error: a bug)")
+
+
+class ParkMotion:
+    """Stands in for a robot's motion driver: records its moves; fails while `alarm` is set."""
+
+    def __init__(self) -> None:
+        self.moves: list[int] = []
+        self.alarm: str | None = "alarm 40 (collision)"
+
+    async def move_to(self, posture: int, timeout_s: float) -> None:
+        if self.alarm is not None:
+            raise Disconnected("r2_motion", self.alarm)
+        self.moves.append(posture)
+
+
+def test_reset_parks_a_robot_a_calibration_left_in_a_shared_zone(offline_daemon):
+    seq, station = offline_daemon.sequencer, offline_daemon.station
+    park = station.calibration_postures.calibration_posture
+    zone = next(z for z, robots in station.calibration_zones().zones.items() if "r2" in robots)
+    motion = ParkMotion()
+    station.drivers.robots["r2"].motion = motion  # type: ignore[assignment]
+    station.stranded["r2"] = [zone]
+
+    async def scenario() -> None:
+        seq.fault("calibration x aborted, nothing stored; robots left out of park")
+        with pytest.raises(ValueError, match="the fault persists: parking r2_motion"):
+            await offline_daemon.handle("reset", EmptyCommand())
+        assert seq.state is State.FAULT
+        motion.alarm = None
+        await offline_daemon.handle("reset", EmptyCommand())
+
+    asyncio.run(scenario())
+    assert seq.state is State.IDLE
+    assert motion.moves == [park]
+    assert station.stranded == {}
 
 
 def test_an_abort_the_run_does_not_honour_ends_in_fault(offline_daemon, monkeypatch):
