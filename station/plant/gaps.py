@@ -7,9 +7,11 @@ transaction of the collector's writers, tagged with the order in which the write
 batches (a batch taken earlier may still be in another writer's hands and hold the missing
 cycle), and names the stations whose missing cycles no earlier batch can bring any more, each
 with the oldest such cycle: the collector backfills those from their history, that far back. A
-station's first result seen, a cycle that goes down (a new store) and a cycle that ends without
-a result (aborted) are not errors; the last costs a backfill down to it. Pure and not
-thread-safe: the writer calls it under its lock.
+station's first result seen, a cycle that goes down by more than `MAX_TRACKED` (a new store;
+a smaller drop cannot be told from late or repeated cycles, so a new store's gaps below the old
+store's newest cycle are not flagged) and a cycle that ends without a result (aborted) are not
+errors; the last costs a backfill down to it. Pure and not thread-safe: the writer calls it
+under its lock.
 """
 
 from __future__ import annotations
