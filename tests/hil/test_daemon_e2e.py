@@ -126,15 +126,29 @@ def test_abort_mid_cycle(stack):
     reply = stack.query("abort")
     assert reply["ok"]
     assert reply["aborted"] == "calibrating"
-    status = stack.wait_state("idle", 30)
+    # r1 took its shared zones for its calibration moves and the abort left it where it
+    # stopped: FAULT until a reset has parked it (station/calibration/zones.py)
+    status = stack.wait_state("fault", 30)
     assert "aborted, nothing stored" in status["reason"]
+    assert "r1 holds" in status["reason"]
     assert stack.history("calibration") == []
+    assert stack.query("reset")["ok"]
+    status = stack.wait_state("idle", 30)
+    assert status["reason"].startswith("reset (was: calibration"), status["reason"]
 
 
 @pytest.fixture
 def stack5(tmp_path):
-    """The plumbing station with five bodies (a cycle after the interrupted one)."""
-    s = Stack(tmp_path, time_scale=0.005, bodies=5, sensor_units=False)
+    """The plumbing station with five bodies (a cycle after the interrupted one); the sim
+    PLC's station watchdog at 5 s, not 1 s: a daemon starved by a CPU-bound neighbour once
+    missed 1 s in the cycle after the restart (the test takes either outcome of the kill)."""
+    s = Stack(
+        tmp_path,
+        time_scale=0.005,
+        bodies=5,
+        sensor_units=False,
+        sim_args=("--plc-watchdog", "5"),
+    )
     s.start()
     yield s
     s.stop()
