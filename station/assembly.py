@@ -47,6 +47,7 @@ from station.sensorcal.board import load_board
 from station.sequencer.guard import load_zone_plan
 from station.store.calibrations import CalibrationStore
 from station.store.results import ResultStore
+from station.store.zone_journal import ZoneJournal
 from station.vision.sensor import SensorModel, load_sensor_model
 
 log = logging.getLogger(__name__)
@@ -106,7 +107,9 @@ class Station:
     """Per robot its model file's link expansion (1/K, None: not stated) and its source."""
     stranded: dict[str, list[str]] = field(default_factory=dict)
     """Robots a calibration left out of park, holding their shared zones (robot -> zones;
-    station.calibration.zones): every later calibration run starts with them held."""
+    station.calibration.zones): every later calibration run starts with them held. Read at
+    start from `zone_journal`: a daemon killed mid-calibration left those robots unparked."""
+    zone_journal: ZoneJournal | None = None
 
     @classmethod
     def from_config(
@@ -135,6 +138,7 @@ class Station:
         measuring = {r.name: [f.posture for f in features.for_robot(r.name)] for r in config.robots}
         state = state_dir if state_dir is not None else base / config.station.state_dir
         sections = {r.name: load_robot_config(base / r.model_file).robot for r in config.robots}
+        journal = ZoneJournal(state / "zones_held.json")
         return cls(
             config_path=path,
             config=config,
@@ -153,6 +157,8 @@ class Station:
                 drift_postures={a.robot: a.posture for a in config.quality.drift.artefacts},
             ),
             drivers=drivers,
+            zone_journal=journal,
+            stranded=journal.load(),
             calibrations=CalibrationStore(state / "calibrations.sqlite"),
             results=ResultStore(state / "results.sqlite"),
             methods=METHODS,
@@ -182,7 +188,11 @@ class Station:
         except ValueError as exc:
             raise ConfigError([f"cycle.zone_plan_file: {exc}"]) from None
         return CalibrationZones(
-            plan.zones, cp.calibration_posture, MOVE_TIMEOUT_S, stranded=self.stranded
+            plan.zones,
+            cp.calibration_posture,
+            MOVE_TIMEOUT_S,
+            stranded=self.stranded,
+            journal=None if self.zone_journal is None else self.zone_journal.save,
         )
 
     async def park_stranded(self) -> None:

@@ -24,7 +24,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import time
-from collections.abc import AsyncIterator, Mapping, Sequence
+from collections.abc import AsyncIterator, Callable, Mapping, Sequence
 from contextlib import asynccontextmanager
 from dataclasses import dataclass, field
 
@@ -42,6 +42,8 @@ class CalibrationZones:
     park_posture: int
     move_timeout_s: float
     stranded: dict[str, list[str]] = field(default_factory=dict)
+    # called with robot -> held zones after every take and give (station.store.zone_journal)
+    journal: Callable[[dict[str, list[str]]], None] | None = None
     interlock: ZoneInterlock = field(init=False)
     # (monotonic s, robot, "take" or "give", zone)
     log: list[tuple[float, str, str, str]] = field(default_factory=list)
@@ -75,6 +77,7 @@ class CalibrationZones:
             self.waited_s[robot] = self.waited_s.get(robot, 0.0) + waited
             now = time.monotonic()
             self.log += [(now, robot, "take", z) for z in zones]
+            self._write_journal()
         self._depth[robot] = depth + 1
         try:
             yield
@@ -106,3 +109,19 @@ class CalibrationZones:
         self.log += [(now, robot, "give", z) for z in zones]
         self.interlock.give(robot, zones)
         self.stranded.pop(robot, None)
+        self._write_journal()
+
+    def _write_journal(self) -> None:
+        if self.journal is not None:
+            held: dict[str, list[str]] = {}
+            for zone, robot in self.interlock.holders.items():
+                held.setdefault(robot, []).append(zone)
+            self.journal(held)
+
+
+def stranded_text(stranded: Mapping[str, Sequence[str]]) -> str:
+    """The FAULT reason for robots left out of park ("" when none)."""
+    if not stranded:
+        return ""
+    left = ", ".join(f"{r} holds {'+'.join(z)}" for r, z in sorted(stranded.items()))
+    return f"robots left out of park in shared zones ({left}): reset parks them"

@@ -26,6 +26,7 @@ from station.calibration.errors import CalibrationError
 from station.calibration.instruments import Instruments
 from station.calibration.methods import Method
 from station.calibration.procedure import Procedure
+from station.calibration.zones import stranded_text
 from station.config import CycleSection
 from station.daemon.cycle import (
     Progress,
@@ -149,10 +150,7 @@ class CalibrationRun:
     def unsafe(self) -> str:
         """Robots the run left out of park holding their zones (station.calibration.zones)."""
         zones = self.instruments.zones
-        if zones is None or not zones.stranded:
-            return ""
-        left = ", ".join(f"{r} holds {'+'.join(z)}" for r, z in sorted(zones.stranded.items()))
-        return f"robots left out of park in shared zones ({left}): reset parks them"
+        return "" if zones is None else stranded_text(zones.stranded)
 
     def abort(self) -> None:
         """Every prompt the procedure waits on is cancelled (its wait raises CancelledError)."""

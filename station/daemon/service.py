@@ -54,6 +54,7 @@ from station.api.server import StationApi
 from station.assembly import RobotSetup, Station
 from station.calibration.errors import CalibrationError
 from station.calibration.methods import method
+from station.calibration.zones import stranded_text
 from station.clock import utc_now
 from station.config import ConfigError, StationConfig
 from station.daemon.cycle import read_temperatures
@@ -233,6 +234,8 @@ class StationDaemon:
         )
         self.api.declare()
         self.supervisor.start(self._publish, self.api.linked)
+        if self.station.stranded:  # a calibration the daemon did not finish (zone journal)
+            self.sequencer.fault(f"at start: {stranded_text(self.station.stranded)}")
         if self.watchdog is not None:
             self.watchdog.start(loop)
         self._publish_state()

@@ -137,6 +137,24 @@ def test_abort_mid_cycle(stack):
     assert status["reason"].startswith("reset (was: calibration"), status["reason"]
 
 
+def test_a_daemon_killed_mid_calibration_restarts_in_fault_until_reset_parks_the_robot(stack):
+    journal = stack.work / "var" / "sim1" / "zones_held.json"  # config station.state_dir
+    assert stack.query("calibrate", {"method": "posture", "robots": ["r1"]})["ok"]
+    deadline = time.monotonic() + 60
+    while not journal.exists():  # r1 takes its shared zones before its first calibration move
+        assert time.monotonic() < deadline, "r1 never took its zones"
+        assert stack.query("status")["state"] == "calibrating"
+        time.sleep(0.01)
+    stack.kill_daemon()
+    stack.start_daemon()
+    status = stack.wait_state("fault", 30)
+    assert "at start: robots left out of park" in status["reason"]
+    assert "r1 holds left_middle" in status["reason"]
+    assert stack.query("reset")["ok"]
+    stack.wait_state("idle", 60)
+    assert not journal.exists()
+
+
 @pytest.fixture
 def stack5(tmp_path):
     """The plumbing station with five bodies (a cycle after the interrupted one); the sim
