@@ -19,6 +19,7 @@ from __future__ import annotations
 import asyncio
 import logging
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -30,6 +31,18 @@ from station.geometry import invert, transform_points
 BENCH_PIECES = ("H_a_s", "H_a_k_sensor", "H_a_g", "H_a_k_target")
 _G = np.array([-30.0, 0.0, 30.0])
 CUBE_S_MM = np.array([[x, y, 200.0 + z] for x in _G for y in _G for z in _G])
+
+
+def true_bench_pieces(world: Any, H_k_s: np.ndarray) -> dict[str, np.ndarray]:
+    """The world's true bench-chain pieces (`BENCH_PIECES`) of a robot whose sensor sits at
+    `H_k_s` in its key frame (the truth, for scoring only)."""
+    bench = world.config.bench
+    return {
+        "H_a_s": bench.H_a_s.H,
+        "H_a_k_sensor": bench.H_a_s.H @ invert(H_k_s),
+        "H_a_g": bench.H_a_g.H,
+        "H_a_k_target": bench.H_a_g.H @ invert(world.H_k_g),
+    }
 
 
 async def run(world: Path) -> dict[str, float]:
@@ -65,13 +78,7 @@ async def run(world: Path) -> dict[str, float]:
             for key, errs in parts.items():
                 out[f"{robot}_{key}_max_mm"] = max(errs)
                 out[f"{robot}_{key}_median_mm"] = float(np.median(errs))
-            bench = w.config.bench
-            true = {
-                "H_a_s": bench.H_a_s.H,
-                "H_a_k_sensor": bench.H_a_s.H @ invert(r.H_k_s),
-                "H_a_g": bench.H_a_g.H,
-                "H_a_k_target": bench.H_a_g.H @ invert(w.H_k_g),
-            }
+            true = true_bench_pieces(w, r.H_k_s)
             ref = transform_points(H_g_s_true, CUBE_S_MM)
             for piece in BENCH_PIECES:
                 H = sensor_on_target(**dict(true, **{piece: np.array(rec[piece])})).H_g_s

@@ -59,7 +59,7 @@ from typing import Any
 
 import numpy as np
 
-from bench.bench_method1_chain import BENCH_PIECES
+from bench.bench_method1_chain import BENCH_PIECES, true_bench_pieces
 from bench.common import parser, report
 from bench.harness import ROOT, BenchStation, feature_errors
 from station.calibration.covariance import (
@@ -197,13 +197,7 @@ async def check_chain(world: Path, calibrations: int) -> dict[str, float]:
                 cov_g_s = np.array(record["covariance"]["robots"][robot]["H_g_s"])
                 H_g_s_true = invert(w.H_k_g) @ truth.H_k_s
                 H_g_s = np.array(r["H_g_s"])
-                bench = w.config.bench
-                true_pieces = {
-                    "H_a_s": bench.H_a_s.H,
-                    "H_a_k_sensor": bench.H_a_s.H @ invert(truth.H_k_s),
-                    "H_a_g": bench.H_a_g.H,
-                    "H_a_k_target": bench.H_a_g.H @ invert(w.H_k_g),
-                }
+                true_pieces = true_bench_pieces(w, truth.H_k_s)
                 alone = {
                     piece: sensor_on_target(**dict(true_pieces, **{piece: np.array(r[piece])}))
                     for piece in BENCH_PIECES

@@ -136,12 +136,15 @@ def test_a_failed_park_or_an_abort_strands_the_robot_and_the_next_run_starts_wit
         await _failing_step(first, FailingPark("r1", moves))
         after_failure = dict(stranded)
 
+        inside = asyncio.Event()
+
         async def aborted() -> None:
             async with first.away("r3", Motion("r3", moves)):  # type: ignore[arg-type]
-                await asyncio.sleep(10)
+                inside.set()
+                await asyncio.Event().wait()  # until the abort
 
         task = asyncio.create_task(aborted())
-        await asyncio.sleep(0.05)
+        await inside.wait()
         task.cancel()
         with pytest.raises(asyncio.CancelledError):
             await task
@@ -149,8 +152,9 @@ def test_a_failed_park_or_an_abort_strands_the_robot_and_the_next_run_starts_wit
 
         second = CalibrationZones(ZONES, PARK, 5.0, stranded=stranded)
         r2 = asyncio.create_task(_calibrate(second, Motion("r2", moves), [3002]))
-        await asyncio.sleep(0.1)
-        r2_waited = not r2.done()  # r1 still stands in left_middle
+        for _ in range(5):  # loop turns (no clock): r2 runs until it waits for left_middle
+            await asyncio.sleep(0)
+        r2_waited = not [e for e in second.log if e[1] == "r2"]  # no take yet: r1 stands there
         async with second.away("r1", Motion("r1", moves)):  # type: ignore[arg-type]
             pass  # the stranded robot's next run parks it first thing it ends
         await asyncio.wait_for(r2, 5.0)
